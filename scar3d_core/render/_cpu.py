@@ -1,0 +1,127 @@
+"""The CPU backend: PyTorch projection + compiled tile kernels behind one autograd Function."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from scar3d_core.render import _cpu_kernels as kernels
+from scar3d_core.render.config import TILE_SIZE, RasterConfig
+from scar3d_core.render.projection import Projection, tile_grid
+
+
+@dataclass
+class TileBins:
+    """Tile lists of one view: which Gaussians each tile composites, front to back."""
+
+    tile_starts: np.ndarray  # [T + 1] int64
+    entries: np.ndarray  # [M] int32 Gaussian ids
+    tiles_x: int
+
+
+def _np(t: Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().cpu().numpy())
+
+
+def bin_projection(proj: Projection, width: int, height: int) -> TileBins:
+    """Sort the surviving Gaussians by depth and bin them into tiles."""
+    tiles_x, tiles_y = tile_grid(width, height, TILE_SIZE)
+    valid = _np(proj.valid)
+    ids = np.flatnonzero(valid)
+    depths = _np(proj.depths)[ids]
+    order = ids[np.argsort(depths, kind="stable")].astype(np.int64)
+    starts, entries = kernels.bin_gaussians(
+        _np(proj.means2d), _np(proj.radii), order, width, height, tiles_x, tiles_y
+    )
+    return TileBins(starts, entries, tiles_x)
+
+
+class _Composite(torch.autograd.Function):
+    """(means2d, conics, opacities, features) -> (accumulated features, final transmittance, touched)."""
+
+    @staticmethod
+    def forward(  # type: ignore[override]
+        ctx: Any,
+        means2d: Tensor,  # [N, 2]
+        conics: Tensor,  # [N, 3]
+        opacities: Tensor,  # [N]
+        features: Tensor,  # [N, C]
+        bins: TileBins,
+        width: int,
+        height: int,
+        config: RasterConfig,
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        arrays = (_np(means2d), _np(conics), _np(opacities), _np(features))
+        acc, trans, n_contrib, touched = kernels.forward(
+            *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
+            config.alpha_min, config.alpha_max, config.transmittance_min,
+        )  # fmt: skip
+        visible = kernels.reduce_any(bins.entries, touched, means2d.shape[0])
+        ctx.arrays, ctx.bins, ctx.size, ctx.config = arrays, bins, (width, height), config
+        ctx.trans, ctx.n_contrib = trans, n_contrib
+        visible_t = torch.from_numpy(visible)
+        ctx.mark_non_differentiable(visible_t)
+        return torch.from_numpy(acc), torch.from_numpy(trans), visible_t
+
+    @staticmethod
+    def backward(ctx: Any, grad_acc: Tensor, grad_trans: Tensor, _grad_visible: Tensor):  # type: ignore[override]
+        means2d, conics, opac, feats = ctx.arrays
+        bins: TileBins = ctx.bins
+        width, height = ctx.size
+        config: RasterConfig = ctx.config
+        dtype = feats.dtype
+        g_acc = np.zeros((height, width, feats.shape[1]), dtype) if grad_acc is None else _np(grad_acc).astype(dtype)
+        g_tr = np.zeros((height, width), dtype) if grad_trans is None else _np(grad_trans).astype(dtype)
+        rows = kernels.backward(
+            means2d, conics, opac, feats, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
+            config.alpha_min, config.alpha_max, ctx.trans, ctx.n_contrib, g_acc, g_tr,
+        )  # fmt: skip
+        grads = torch.from_numpy(kernels.reduce_rows(bins.entries, rows, means2d.shape[0]))
+        return grads[:, 0:2], grads[:, 2:5], grads[:, 5], grads[:, 6:], None, None, None, None
+
+
+def composite(
+    proj: Projection,
+    opacities: Tensor,  # [N]
+    features: Tensor,  # [N, C]
+    width: int,
+    height: int,
+    config: RasterConfig,
+) -> tuple[Tensor, Tensor, Tensor, TileBins]:
+    """Differentiable front-to-back compositing on the CPU.
+
+    Returns acc [H, W, C], transmittance [H, W], visible [N] bool, and the tile bins.
+    """
+    bins = bin_projection(proj, width, height)
+    acc, trans, visible = _Composite.apply(
+        proj.means2d, proj.conics, opacities, features, bins, width, height, config
+    )
+    return acc, trans, visible, bins
+
+
+def trace_bins(
+    proj: Projection,
+    opacities: Tensor,  # [N]
+    bins: TileBins,
+    masks: Tensor,  # [K, H, W] float
+    width: int,
+    height: int,
+    config: RasterConfig,
+) -> tuple[Tensor, Tensor, Tensor]:
+    """Per-Gaussian mask weights [N, K], contributing pixels [N] and pixels in each mask [N, K]."""
+    means2d = _np(proj.means2d)
+    dtype = means2d.dtype
+    weights, n_pixels, n_in = kernels.trace(
+        means2d, _np(proj.conics).astype(dtype), _np(opacities).astype(dtype), bins.tile_starts,
+        bins.entries, width, height, bins.tiles_x, config.alpha_min, config.alpha_max,
+        config.transmittance_min, _np(masks).astype(dtype),
+    )  # fmt: skip
+    n = means2d.shape[0]
+    w = kernels.reduce_rows(bins.entries, weights, n)
+    n_pix = kernels.reduce_rows(bins.entries, n_pixels[:, None], n)[:, 0]
+    n_mask = kernels.reduce_rows(bins.entries, n_in, n)
+    return torch.from_numpy(w), torch.from_numpy(n_pix), torch.from_numpy(n_mask)

@@ -1,0 +1,123 @@
+"""The 3D Gaussian model: the parameters every module shares."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from scar3d_core.errors import PlyFormatError
+
+SH_C0 = 0.28209479177387814
+"""Zeroth-order real spherical harmonic constant: colour = SH_C0 * f_dc + 0.5."""
+
+
+def num_sh_bases(degree: int) -> int:
+    """Number of SH coefficients per channel for a degree 0..3."""
+    return (degree + 1) ** 2
+
+
+def sh_degree_from_bases(k: int) -> int:
+    for degree in range(4):
+        if num_sh_bases(degree) == k:
+            return degree
+    raise PlyFormatError(f"{k} SH coefficients per channel is not a degree 0..3 layout (1, 4, 9 or 16)")
+
+
+@dataclass
+class GaussianModel:
+    """A 3DGS scene in the raw (unactivated) parametrisation of the reference implementation.
+
+    Activations: quaternions are normalised on use, scales are exp(log_scales), opacities
+    are sigmoid(opacity_logits), colours are SH_C0 * sh[:, 0] + 0.5 plus higher-order terms.
+    """
+
+    means: Tensor  # [N, 3]
+    quats: Tensor  # [N, 4] wxyz, any norm
+    log_scales: Tensor  # [N, 3]
+    opacity_logits: Tensor  # [N]
+    sh: Tensor  # [N, K, 3], K = (degree + 1) ** 2
+
+    def __post_init__(self) -> None:
+        n = self.means.shape[0]
+        checks = {
+            "means": (self.means, (n, 3)),
+            "quats": (self.quats, (n, 4)),
+            "log_scales": (self.log_scales, (n, 3)),
+            "opacity_logits": (self.opacity_logits, (n,)),
+        }
+        for name, (tensor, shape) in checks.items():
+            if tuple(tensor.shape) != shape:
+                raise ValueError(f"GaussianModel.{name} must have shape {shape}, got {tuple(tensor.shape)}")
+        if self.sh.ndim != 3 or self.sh.shape[0] != n or self.sh.shape[2] != 3:
+            raise ValueError(f"GaussianModel.sh must have shape [{n}, K, 3], got {tuple(self.sh.shape)}")
+        sh_degree_from_bases(self.sh.shape[1])
+
+    def __len__(self) -> int:
+        return self.means.shape[0]
+
+    @property
+    def sh_degree(self) -> int:
+        return sh_degree_from_bases(self.sh.shape[1])
+
+    @property
+    def scales(self) -> Tensor:  # [N, 3]
+        return torch.exp(self.log_scales)
+
+    @property
+    def opacities(self) -> Tensor:  # [N]
+        return torch.sigmoid(self.opacity_logits)
+
+    @property
+    def dtype(self) -> torch.dtype:
+        return self.means.dtype
+
+    @property
+    def device(self) -> torch.device:
+        return self.means.device
+
+    def parameters(self) -> dict[str, Tensor]:
+        return {
+            "means": self.means,
+            "quats": self.quats,
+            "log_scales": self.log_scales,
+            "opacity_logits": self.opacity_logits,
+            "sh": self.sh,
+        }
+
+    def map(self, fn) -> GaussianModel:  # type: ignore[no-untyped-def]
+        """A new model with `fn` applied to every parameter tensor."""
+        return GaussianModel(**{k: fn(v) for k, v in self.parameters().items()})
+
+    def to(self, device: torch.device | str | None = None, dtype: torch.dtype | None = None) -> GaussianModel:
+        return self.map(lambda t: t.to(device=device, dtype=dtype))
+
+    def detach(self) -> GaussianModel:
+        return self.map(lambda t: t.detach().clone())
+
+    def requires_grad_(self, flag: bool = True) -> GaussianModel:
+        for tensor in self.parameters().values():
+            tensor.requires_grad_(flag)
+        return self
+
+    def subset(self, index: Tensor) -> GaussianModel:
+        """The Gaussians selected by a bool mask [N] or an index tensor [M]."""
+        return self.map(lambda t: t[index])
+
+    def with_sh_degree(self, degree: int) -> GaussianModel:
+        """Truncate or zero-pad the SH coefficients to `degree`."""
+        k = num_sh_bases(degree)
+        sh = self.sh[:, :k]
+        if sh.shape[1] < k:
+            pad = torch.zeros(len(self), k - sh.shape[1], 3, dtype=sh.dtype, device=sh.device)
+            sh = torch.cat([sh, pad], dim=1)
+        return GaussianModel(self.means, self.quats, self.log_scales, self.opacity_logits, sh)
+
+    @staticmethod
+    def cat(models: list[GaussianModel]) -> GaussianModel:
+        degree = max(m.sh_degree for m in models)
+        models = [m.with_sh_degree(degree) for m in models]
+        return GaussianModel(
+            **{k: torch.cat([m.parameters()[k] for m in models]) for k in models[0].parameters()}
+        )
