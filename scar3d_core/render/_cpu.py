@@ -21,6 +21,7 @@ class TileBins:
     tile_starts: np.ndarray  # [T + 1] int64
     entries: np.ndarray  # [M] int32 Gaussian ids
     tiles_x: int
+    extents: Tensor  # [N, 2] opacity-aware half-sizes of the splat boxes, 0 = culled
 
 
 def _np(t: Tensor) -> np.ndarray:
@@ -35,9 +36,9 @@ def bin_projection(proj: Projection, width: int, height: int) -> TileBins:
     depths = _np(proj.depths)[ids]
     order = ids[np.argsort(depths, kind="stable")].astype(np.int64)
     starts, entries = kernels.bin_gaussians(
-        _np(proj.means2d), _np(proj.radii), order, width, height, tiles_x, tiles_y
+        _np(proj.means2d), _np(proj.extents), order, width, height, tiles_x, tiles_y
     )
-    return TileBins(starts, entries, tiles_x)
+    return TileBins(starts, entries, tiles_x, proj.extents.detach())
 
 
 class _Composite(torch.autograd.Function):
@@ -55,7 +56,8 @@ class _Composite(torch.autograd.Function):
         height: int,
         config: RasterConfig,
     ) -> tuple[Tensor, Tensor, Tensor]:
-        arrays = (_np(means2d), _np(conics), _np(opacities), _np(features))
+        dtype = features.dtype
+        arrays = tuple(_np(t.to(dtype)) for t in (means2d, conics, opacities, features, bins.extents))
         acc, trans, n_contrib, touched = kernels.forward(
             *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
             config.alpha_min, config.alpha_max, config.transmittance_min,
@@ -69,7 +71,7 @@ class _Composite(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx: Any, grad_acc: Tensor, grad_trans: Tensor, _grad_visible: Tensor):  # type: ignore[override]
-        means2d, conics, opac, feats = ctx.arrays
+        means2d, conics, opac, feats, extents = ctx.arrays
         bins: TileBins = ctx.bins
         width, height = ctx.size
         config: RasterConfig = ctx.config
@@ -77,7 +79,7 @@ class _Composite(torch.autograd.Function):
         g_acc = np.zeros((height, width, feats.shape[1]), dtype) if grad_acc is None else _np(grad_acc).astype(dtype)
         g_tr = np.zeros((height, width), dtype) if grad_trans is None else _np(grad_trans).astype(dtype)
         rows = kernels.backward(
-            means2d, conics, opac, feats, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
+            means2d, conics, opac, feats, extents, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
             config.alpha_min, config.alpha_max, ctx.trans, ctx.n_contrib, g_acc, g_tr,
         )  # fmt: skip
         grads = torch.from_numpy(kernels.reduce_rows(bins.entries, rows, means2d.shape[0]))
@@ -116,7 +118,8 @@ def trace_bins(
     means2d = _np(proj.means2d)
     dtype = means2d.dtype
     weights, n_pixels, n_in = kernels.trace(
-        means2d, _np(proj.conics).astype(dtype), _np(opacities).astype(dtype), bins.tile_starts,
+        means2d, _np(proj.conics).astype(dtype), _np(opacities).astype(dtype),
+        _np(bins.extents).astype(dtype), bins.tile_starts,
         bins.entries, width, height, bins.tiles_x, config.alpha_min, config.alpha_max,
         config.transmittance_min, _np(masks).astype(dtype),
     )  # fmt: skip

@@ -20,10 +20,11 @@ import numba as nb
 import numpy as np
 
 _TILE = 16
+_PAD = 0.01  # pixels added to every splat box; the boxes are exact up to float rounding
 
 
 @nb.njit(cache=True)
-def bin_gaussians(means2d, radii, order, width, height, tiles_x, tiles_y):  # type: ignore[no-untyped-def]
+def bin_gaussians(means2d, extents, order, width, height, tiles_x, tiles_y):  # type: ignore[no-untyped-def]
     """Tile lists: returns tile_starts [T+1] and entries [M] (Gaussian ids, front to back).
 
     `order` [V] holds the ids of the surviving Gaussians sorted by depth.
@@ -33,14 +34,13 @@ def bin_gaussians(means2d, radii, order, width, height, tiles_x, tiles_y):  # ty
     rects = np.zeros((order.shape[0], 4), np.int64)
     for k in range(order.shape[0]):
         i = order[k]
-        r = radii[i]
         u = means2d[i, 0]
         v = means2d[i, 1]
-        # Pixel x has its centre at x + 0.5; pad by one pixel against rounding.
-        x0f = max(u - r - 1.5, -1.0)
-        x1f = min(u + r + 0.5, width + 1.0)
-        y0f = max(v - r - 1.5, -1.0)
-        y1f = min(v + r + 0.5, height + 1.0)
+        # Pixel x has its centre at x + 0.5 (see _splat_box).
+        x0f = max(u - extents[i, 0] - 0.5 - _PAD, -1.0)
+        x1f = min(u + extents[i, 0] - 0.5 + _PAD, width + 1.0)
+        y0f = max(v - extents[i, 1] - 0.5 - _PAD, -1.0)
+        y1f = min(v + extents[i, 1] - 0.5 + _PAD, height + 1.0)
         if x1f < 0.0 or y1f < 0.0 or x0f > width or y0f > height:
             rects[k, 0] = 1
             rects[k, 1] = 0
@@ -71,43 +71,45 @@ def bin_gaussians(means2d, radii, order, width, height, tiles_x, tiles_y):  # ty
 
 
 @nb.njit(cache=True, inline="always")
-def _gather_tile(means2d, conics, opac, feats, entries, s, e):  # type: ignore[no-untyped-def]
-    m = e - s
-    n_ch = feats.shape[1]
-    mx = np.empty(m, means2d.dtype)
-    my = np.empty(m, means2d.dtype)
-    ca = np.empty(m, conics.dtype)
-    cb = np.empty(m, conics.dtype)
-    cc = np.empty(m, conics.dtype)
-    op = np.empty(m, opac.dtype)
-    ft = np.empty((m, n_ch), feats.dtype)
-    for j in range(m):
-        g = entries[s + j]
-        mx[j] = means2d[g, 0]
-        my[j] = means2d[g, 1]
-        ca[j] = conics[g, 0]
-        cb[j] = conics[g, 1]
-        cc[j] = conics[g, 2]
-        op[j] = opac[g]
-        for ch in range(n_ch):
-            ft[j, ch] = feats[g, ch]
-    return mx, my, ca, cb, cc, op, ft
+def _splat_box(u, v, ex, ey, x0, y0, width, height):  # type: ignore[no-untyped-def]
+    """Pixels of the tile at (x0, y0) whose centres may lie within (ex, ey) of (u, v).
+
+    Pixel x has its centre at x + 0.5, so it is inside when u - ex - 0.5 <= x <= u + ex - 0.5;
+    the box is widened by _PAD against rounding. Returns bx0, bx1, by0, by1 (inclusive; empty
+    when bx0 > bx1 or by0 > by1).
+    """
+    x_hi = min(x0 + _TILE - 1, width - 1)
+    y_hi = min(y0 + _TILE - 1, height - 1)
+    lo_x = max(u - ex - 0.5 - _PAD, x0 - 1.0)
+    hi_x = min(u + ex - 0.5 + _PAD, x_hi + 1.0)
+    lo_y = max(v - ey - 0.5 - _PAD, y0 - 1.0)
+    hi_y = min(v + ey - 0.5 + _PAD, y_hi + 1.0)
+    bx0 = max(int(math.ceil(lo_x)), x0)
+    bx1 = min(int(math.floor(hi_x)), x_hi)
+    by0 = max(int(math.ceil(lo_y)), y0)
+    by1 = min(int(math.floor(hi_y)), y_hi)
+    return bx0, bx1, by0, by1
 
 
 @nb.njit(parallel=True, cache=True)
 def forward(  # type: ignore[no-untyped-def]
-    means2d, conics, opac, feats, tile_starts, entries, width, height, tiles_x,
+    means2d, conics, opac, feats, extents, tile_starts, entries, width, height, tiles_x,
     alpha_min, alpha_max, t_min,
 ):  # fmt: skip
     """Composite features front to back.
+
+    Each tile walks its Gaussians front to back and visits only the pixels of each splat's
+    box, keeping per-pixel transmittance; a pixel is finished at the first splat that would
+    bring its transmittance below t_min, and the tile stops when all its pixels are.
 
     Returns acc [H, W, C] (sum of w * feature), trans [H, W] (final transmittance),
     n_contrib [H, W] (index within the tile list after the last splat used) and
     touched [M] (the entry contributed to at least one pixel).
     """
     n_ch = feats.shape[1]
-    acc = np.zeros((height, width, n_ch), feats.dtype)
-    trans = np.ones((height, width), feats.dtype)
+    dtype = feats.dtype
+    acc = np.zeros((height, width, n_ch), dtype)
+    trans = np.ones((height, width), dtype)
     n_contrib = np.zeros((height, width), np.int32)
     touched = np.zeros(entries.shape[0], np.bool_)
     n_tiles = tile_starts.shape[0] - 1
@@ -116,45 +118,72 @@ def forward(  # type: ignore[no-untyped-def]
         e = tile_starts[t + 1]
         if s == e:
             continue
-        mx, my, ca, cb, cc, op, ft = _gather_tile(means2d, conics, opac, feats, entries, s, e)
         y0 = (t // tiles_x) * _TILE
         x0 = (t % tiles_x) * _TILE
-        for y in range(y0, min(y0 + _TILE, height)):
-            py = y + 0.5
-            for x in range(x0, min(x0 + _TILE, width)):
-                px = x + 0.5
-                tr = 1.0
-                last = 0
-                for j in range(e - s):
-                    dx = mx[j] - px
-                    dy = my[j] - py
-                    power = -0.5 * (ca[j] * dx * dx + cc[j] * dy * dy) - cb[j] * dx * dy
+        n_pix = (min(x0 + _TILE, width) - x0) * (min(y0 + _TILE, height) - y0)
+        tr = np.ones(_TILE * _TILE, np.float64)
+        acc_t = np.zeros((_TILE * _TILE, n_ch), np.float64)
+        last = np.zeros(_TILE * _TILE, np.int32)
+        done = np.zeros(_TILE * _TILE, np.bool_)
+        n_done = 0
+        for j in range(e - s):
+            g = entries[s + j]
+            u = means2d[g, 0]
+            v = means2d[g, 1]
+            ca = conics[g, 0]
+            cb = conics[g, 1]
+            cc = conics[g, 2]
+            o = opac[g]
+            bx0, bx1, by0, by1 = _splat_box(u, v, extents[g, 0], extents[g, 1], x0, y0, width, height)
+            hit = False
+            for y in range(by0, by1 + 1):
+                dy = v - (y + 0.5)
+                for x in range(bx0, bx1 + 1):
+                    p = (y - y0) * _TILE + (x - x0)
+                    if done[p]:
+                        continue
+                    dx = u - (x + 0.5)
+                    power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
                     if power > 0.0:
                         continue
-                    alpha = op[j] * math.exp(power)
+                    alpha = o * math.exp(power)
                     if alpha < alpha_min:
                         continue
                     alpha = min(alpha, alpha_max)
-                    next_tr = tr * (1.0 - alpha)
+                    next_tr = tr[p] * (1.0 - alpha)
                     if next_tr < t_min:
-                        break
-                    w = alpha * tr
+                        done[p] = True
+                        n_done += 1
+                        continue
+                    w = alpha * tr[p]
                     for ch in range(n_ch):
-                        acc[y, x, ch] += w * ft[j, ch]
-                    tr = next_tr
-                    last = j + 1
-                    touched[s + j] = True
-                trans[y, x] = tr
-                n_contrib[y, x] = last
+                        acc_t[p, ch] += w * feats[g, ch]
+                    tr[p] = next_tr
+                    last[p] = j + 1
+                    hit = True
+            touched[s + j] = hit
+            if n_done == n_pix:
+                break
+        for y in range(y0, min(y0 + _TILE, height)):
+            for x in range(x0, min(x0 + _TILE, width)):
+                p = (y - y0) * _TILE + (x - x0)
+                trans[y, x] = tr[p]
+                n_contrib[y, x] = last[p]
+                for ch in range(n_ch):
+                    acc[y, x, ch] = acc_t[p, ch]
     return acc, trans, n_contrib, touched
 
 
 @nb.njit(parallel=True, cache=True)
 def backward(  # type: ignore[no-untyped-def]
-    means2d, conics, opac, feats, tile_starts, entries, width, height, tiles_x,
+    means2d, conics, opac, feats, extents, tile_starts, entries, width, height, tiles_x,
     alpha_min, alpha_max, trans, n_contrib, grad_acc, grad_trans,
 ):  # fmt: skip
-    """Gradients per tile entry: returns [M, 6 + C] = (d means2d [2], d conic [3], d opacity, d feats [C])."""
+    """Gradients per tile entry: returns [M, 6 + C] = (d means2d [2], d conic [3], d opacity, d feats [C]).
+
+    Walks each tile's list back to front over the same splat boxes as `forward`, recovering
+    the transmittance in front of each splat by division (alpha <= alpha_max < 1).
+    """
     n_ch = feats.shape[1]
     out = np.zeros((entries.shape[0], 6 + n_ch), feats.dtype)
     n_tiles = tile_starts.shape[0] - 1
@@ -163,58 +192,86 @@ def backward(  # type: ignore[no-untyped-def]
         e = tile_starts[t + 1]
         if s == e:
             continue
-        mx, my, ca, cb, cc, op, ft = _gather_tile(means2d, conics, opac, feats, entries, s, e)
-        behind = np.empty(n_ch, feats.dtype)
         y0 = (t // tiles_x) * _TILE
         x0 = (t % tiles_x) * _TILE
+        tr = np.ones(_TILE * _TILE, np.float64)
+        t_final = np.ones(_TILE * _TILE, np.float64)
+        g_tr = np.zeros(_TILE * _TILE, np.float64)
+        g_acc = np.zeros((_TILE * _TILE, n_ch), np.float64)
+        behind = np.zeros((_TILE * _TILE, n_ch), np.float64)
+        last = np.zeros(_TILE * _TILE, np.int32)
+        max_last = 0
         for y in range(y0, min(y0 + _TILE, height)):
-            py = y + 0.5
             for x in range(x0, min(x0 + _TILE, width)):
-                last = n_contrib[y, x]
-                if last == 0:
-                    continue
-                px = x + 0.5
-                t_final = trans[y, x]
-                g_tr = grad_trans[y, x]
-                tr = t_final
+                p = (y - y0) * _TILE + (x - x0)
+                tr[p] = trans[y, x]
+                t_final[p] = trans[y, x]
+                g_tr[p] = grad_trans[y, x]
+                last[p] = n_contrib[y, x]
+                max_last = max(max_last, last[p])
                 for ch in range(n_ch):
-                    behind[ch] = 0.0
-                for j in range(last - 1, -1, -1):
-                    dx = mx[j] - px
-                    dy = my[j] - py
-                    power = -0.5 * (ca[j] * dx * dx + cc[j] * dy * dy) - cb[j] * dx * dy
+                    g_acc[p, ch] = grad_acc[y, x, ch]
+        for j in range(max_last - 1, -1, -1):
+            g = entries[s + j]
+            u = means2d[g, 0]
+            v = means2d[g, 1]
+            ca = conics[g, 0]
+            cb = conics[g, 1]
+            cc = conics[g, 2]
+            o = opac[g]
+            bx0, bx1, by0, by1 = _splat_box(u, v, extents[g, 0], extents[g, 1], x0, y0, width, height)
+            d_u = 0.0
+            d_v = 0.0
+            d_a = 0.0
+            d_b = 0.0
+            d_c = 0.0
+            d_o = 0.0
+            row = out[s + j]
+            for y in range(by0, by1 + 1):
+                dy = v - (y + 0.5)
+                for x in range(bx0, bx1 + 1):
+                    p = (y - y0) * _TILE + (x - x0)
+                    if j >= last[p]:
+                        continue
+                    dx = u - (x + 0.5)
+                    power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
                     if power > 0.0:
                         continue
                     gauss = math.exp(power)
-                    raw = op[j] * gauss
+                    raw = o * gauss
                     if raw < alpha_min:
                         continue
                     alpha = min(raw, alpha_max)
                     inv = 1.0 / (1.0 - alpha)
-                    tr = tr * inv  # transmittance in front of splat j
-                    w = alpha * tr
-                    g_alpha = -g_tr * t_final * inv
-                    row = out[s + j]
+                    tr[p] *= inv  # transmittance in front of splat j
+                    w = alpha * tr[p]
+                    g_alpha = -g_tr[p] * t_final[p] * inv
                     for ch in range(n_ch):
-                        g = grad_acc[y, x, ch]
-                        row[6 + ch] += w * g
-                        g_alpha += g * (ft[j, ch] * tr - behind[ch] * inv)
-                        behind[ch] += w * ft[j, ch]
+                        f = feats[g, ch]
+                        row[6 + ch] += w * g_acc[p, ch]
+                        g_alpha += g_acc[p, ch] * (f * tr[p] - behind[p, ch] * inv)
+                        behind[p, ch] += w * f
                     if raw > alpha_max:
-                        continue  # clamped: alpha does not depend on opacity or position here
+                        continue  # clamped: alpha does not depend on opacity or shape here
                     g_power = g_alpha * raw
-                    row[5] += g_alpha * gauss
-                    row[2] += -0.5 * dx * dx * g_power
-                    row[3] += -dx * dy * g_power
-                    row[4] += -0.5 * dy * dy * g_power
-                    row[0] += -(ca[j] * dx + cb[j] * dy) * g_power
-                    row[1] += -(cc[j] * dy + cb[j] * dx) * g_power
+                    d_o += g_alpha * gauss
+                    d_a += -0.5 * dx * dx * g_power
+                    d_b += -dx * dy * g_power
+                    d_c += -0.5 * dy * dy * g_power
+                    d_u += -(ca * dx + cb * dy) * g_power
+                    d_v += -(cc * dy + cb * dx) * g_power
+            row[0] += d_u
+            row[1] += d_v
+            row[2] += d_a
+            row[3] += d_b
+            row[4] += d_c
+            row[5] += d_o
     return out
 
 
 @nb.njit(parallel=True, cache=True)
 def trace(  # type: ignore[no-untyped-def]
-    means2d, conics, opac, tile_starts, entries, width, height, tiles_x,
+    means2d, conics, opac, extents, tile_starts, entries, width, height, tiles_x,
     alpha_min, alpha_max, t_min, masks,
 ):  # fmt: skip
     """Forward-only compositing that accumulates, per tile entry, the blending weights in masks.
@@ -223,7 +280,7 @@ def trace(  # type: ignore[no-untyped-def]
     n_pixels [M] (pixels the splat contributes to) and n_in_mask [M, K] (those with mask_k > 0.5).
     """
     n_masks = masks.shape[0]
-    weights = np.zeros((entries.shape[0], n_masks), means2d.dtype)
+    weights = np.zeros((entries.shape[0], n_masks), np.float64)
     n_pixels = np.zeros(entries.shape[0], np.int64)
     n_in = np.zeros((entries.shape[0], n_masks), np.int64)
     n_tiles = tile_starts.shape[0] - 1
@@ -234,33 +291,48 @@ def trace(  # type: ignore[no-untyped-def]
             continue
         y0 = (t // tiles_x) * _TILE
         x0 = (t % tiles_x) * _TILE
-        for y in range(y0, min(y0 + _TILE, height)):
-            py = y + 0.5
-            for x in range(x0, min(x0 + _TILE, width)):
-                px = x + 0.5
-                tr = 1.0
-                for j in range(e - s):
-                    g = entries[s + j]
-                    dx = means2d[g, 0] - px
-                    dy = means2d[g, 1] - py
-                    power = -0.5 * (conics[g, 0] * dx * dx + conics[g, 2] * dy * dy) - conics[g, 1] * dx * dy
+        n_pix = (min(x0 + _TILE, width) - x0) * (min(y0 + _TILE, height) - y0)
+        tr = np.ones(_TILE * _TILE, np.float64)
+        done = np.zeros(_TILE * _TILE, np.bool_)
+        n_done = 0
+        for j in range(e - s):
+            g = entries[s + j]
+            u = means2d[g, 0]
+            v = means2d[g, 1]
+            ca = conics[g, 0]
+            cb = conics[g, 1]
+            cc = conics[g, 2]
+            o = opac[g]
+            bx0, bx1, by0, by1 = _splat_box(u, v, extents[g, 0], extents[g, 1], x0, y0, width, height)
+            for y in range(by0, by1 + 1):
+                dy = v - (y + 0.5)
+                for x in range(bx0, bx1 + 1):
+                    p = (y - y0) * _TILE + (x - x0)
+                    if done[p]:
+                        continue
+                    dx = u - (x + 0.5)
+                    power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
                     if power > 0.0:
                         continue
-                    alpha = opac[g] * math.exp(power)
+                    alpha = o * math.exp(power)
                     if alpha < alpha_min:
                         continue
                     alpha = min(alpha, alpha_max)
-                    next_tr = tr * (1.0 - alpha)
+                    next_tr = tr[p] * (1.0 - alpha)
                     if next_tr < t_min:
-                        break
-                    w = alpha * tr
+                        done[p] = True
+                        n_done += 1
+                        continue
+                    w = alpha * tr[p]
                     n_pixels[s + j] += 1
                     for k in range(n_masks):
                         mk = masks[k, y, x]
                         weights[s + j, k] += w * mk
                         if mk > 0.5:
                             n_in[s + j, k] += 1
-                    tr = next_tr
+                    tr[p] = next_tr
+            if n_done == n_pix:
+                break
     return weights, n_pixels, n_in
 
 

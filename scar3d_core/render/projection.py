@@ -20,6 +20,7 @@ class Projection:
     conics: Tensor  # [N, 3] inverse 2D covariance (a, b, c) of [[a, b], [b, c]]
     depths: Tensor  # [N] camera-space z
     radii: Tensor  # [N] float, pixel radius outside which alpha < alpha_min; 0 = culled
+    extents: Tensor  # [N, 2] float, half-width and half-height of the box outside which alpha < alpha_min
     valid: Tensor  # [N] bool, not culled
 
 
@@ -35,12 +36,6 @@ def quat_to_rotmat(quats: Tensor) -> Tensor:
         ],
         dim=-1,
     ).reshape(-1, 3, 3)  # fmt: skip
-
-
-def covariances_3d(quats: Tensor, log_scales: Tensor) -> Tensor:
-    """Sigma = R S S^T R^T.  quats: [N, 4], log_scales: [N, 3] -> [N, 3, 3]."""
-    m = quat_to_rotmat(quats) * torch.exp(log_scales)[:, None, :]
-    return m @ m.transpose(1, 2)
 
 
 def project_gaussians(
@@ -70,35 +65,37 @@ def project_gaussians(
     u = fx * x / z_safe + cx
     v = fy * y / z_safe + cy
 
-    # Jacobian of the perspective map at the (clamped) centre, as the reference rasterizer.
+    # Jacobian of the perspective map at the (clamped) centre, as the reference rasterizer:
+    # J = [[fx/z, 0, -fx tx/z^2], [0, fy/z, -fy ty/z^2]], tx, ty = clamped x/z, y/z times z.
     extra_x = (config.frustum_margin - 1.0) * 0.5 * camera.width / fx
     extra_y = (config.frustum_margin - 1.0) * 0.5 * camera.height / fy
     tx = torch.clamp(x / z_safe, -(cx / fx + extra_x), (camera.width - cx) / fx + extra_x)
     ty = torch.clamp(y / z_safe, -(cy / fy + extra_y), (camera.height - cy) / fy + extra_y)
-    zeros = torch.zeros_like(z)
-    jac = torch.stack(
-        [fx / z_safe, zeros, -fx * tx / z_safe, zeros, fy / z_safe, -fy * ty / z_safe], dim=-1
-    ).reshape(-1, 2, 3)
-    cov_cam = rot @ covariances_3d(quats, log_scales) @ rot.T
-    cov2d = jac @ cov_cam @ jac.transpose(1, 2)
-    a = cov2d[:, 0, 0] + config.eps2d
-    b = cov2d[:, 0, 1]
-    c = cov2d[:, 1, 1] + config.eps2d
+    # Columns of (camera rotation @ Gaussian rotation) scaled by the Gaussian's scales: Sigma_cam = M M^T.
+    m = (rot @ quat_to_rotmat(quats)) * torch.exp(log_scales)[:, None, :]  # [N, 3, 3]
+    inv_z = 1.0 / z_safe
+    rows0 = (fx * inv_z)[:, None] * (m[:, 0, :] - tx[:, None] * m[:, 2, :])  # first row of J M
+    rows1 = (fy * inv_z)[:, None] * (m[:, 1, :] - ty[:, None] * m[:, 2, :])
+    a = (rows0 * rows0).sum(-1) + config.eps2d
+    b = (rows0 * rows1).sum(-1)
+    c = (rows1 * rows1).sum(-1) + config.eps2d
     det = a * c - b * b
     valid = in_front & (det > 0) & (opacities > config.alpha_min)
     det_safe = torch.where(valid, det, torch.ones_like(det))
     conics = torch.stack([c / det_safe, -b / det_safe, a / det_safe], dim=-1)
 
     with torch.no_grad():
+        # alpha >= alpha_min  <=>  d^T Sigma^-1 d <= level, an ellipse; bound it by its box and circle.
+        level = 2.0 * torch.log(torch.clamp_min(opacities / config.alpha_min, 1.0))
         mid = 0.5 * (a + c)
         lambda_max = mid + torch.sqrt(torch.clamp_min(mid * mid - det, 0.1))
-        log_ratio = torch.log(torch.clamp_min(opacities / config.alpha_min, 1.0))
-        radii = torch.sqrt(2.0 * log_ratio * lambda_max)
-        radii = torch.where(valid & torch.isfinite(radii), radii, torch.zeros_like(radii))
+        extents = torch.sqrt(level[:, None] * torch.stack([a, c], dim=-1))
+        radii = torch.sqrt(level * lambda_max)
         # A centre that is not finite (e.g. a degenerate pose) cannot be binned.
-        valid = valid & torch.isfinite(u) & torch.isfinite(v) & (radii > 0)
+        valid = valid & torch.isfinite(u) & torch.isfinite(v) & torch.isfinite(radii) & (radii > 0)
         radii = torch.where(valid, radii, torch.zeros_like(radii))
-    return Projection(torch.stack([u, v], dim=-1), conics, z, radii, valid)
+        extents = torch.where(valid[:, None], extents, torch.zeros_like(extents))
+    return Projection(torch.stack([u, v], dim=-1), conics, z, radii, extents, valid)
 
 
 def tile_grid(width: int, height: int, tile: int) -> tuple[int, int]:
