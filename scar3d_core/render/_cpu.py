@@ -45,7 +45,7 @@ class _Composite(torch.autograd.Function):
     """(means2d, conics, opacities, features) -> (accumulated features, final transmittance, touched)."""
 
     @staticmethod
-    def forward(  # type: ignore[override]
+    def forward(
         ctx: Any,
         means2d: Tensor,  # [N, 2]
         conics: Tensor,  # [N, 3]
@@ -58,7 +58,7 @@ class _Composite(torch.autograd.Function):
     ) -> tuple[Tensor, Tensor, Tensor]:
         dtype = features.dtype
         arrays = tuple(_np(t.to(dtype)) for t in (means2d, conics, opacities, features, bins.extents))
-        acc, trans, n_contrib, touched = kernels.forward(
+        acc, trans, n_contrib, touched = kernels.forward(  # type: ignore[call-arg]
             *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
             config.alpha_min, config.alpha_max, config.transmittance_min,
         )  # fmt: skip
@@ -70,17 +70,22 @@ class _Composite(torch.autograd.Function):
         return torch.from_numpy(acc), torch.from_numpy(trans), visible_t
 
     @staticmethod
-    def backward(ctx: Any, grad_acc: Tensor, grad_trans: Tensor, _grad_visible: Tensor):  # type: ignore[override]
+    def backward(ctx: Any, grad_acc: Tensor, grad_trans: Tensor, _grad_visible: Tensor):
         means2d, conics, opac, feats, extents = ctx.arrays
         bins: TileBins = ctx.bins
         width, height = ctx.size
         config: RasterConfig = ctx.config
         dtype = feats.dtype
-        g_acc = np.zeros((height, width, feats.shape[1]), dtype) if grad_acc is None else _np(grad_acc).astype(dtype)
+        g_acc = (
+            np.zeros((height, width, feats.shape[1]), dtype)
+            if grad_acc is None
+            else _np(grad_acc).astype(dtype)
+        )
         g_tr = np.zeros((height, width), dtype) if grad_trans is None else _np(grad_trans).astype(dtype)
         rows = kernels.backward(
-            means2d, conics, opac, feats, extents, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
-            config.alpha_min, config.alpha_max, ctx.trans, ctx.n_contrib, g_acc, g_tr,
+            means2d, conics, opac, feats, extents, bins.tile_starts, bins.entries,
+            width, height, bins.tiles_x, config.alpha_min, config.alpha_max,
+            ctx.trans, ctx.n_contrib, g_acc, g_tr,
         )  # fmt: skip
         grads = torch.from_numpy(kernels.reduce_rows(bins.entries, rows, means2d.shape[0]))
         return grads[:, 0:2], grads[:, 2:5], grads[:, 5], grads[:, 6:], None, None, None, None

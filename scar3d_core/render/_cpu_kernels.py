@@ -24,7 +24,7 @@ _PAD = 0.01  # pixels added to every splat box; the boxes are exact up to float 
 
 
 @nb.njit(cache=True)
-def bin_gaussians(means2d, extents, order, width, height, tiles_x, tiles_y):  # type: ignore[no-untyped-def]
+def bin_gaussians(means2d, extents, order, width, height, tiles_x, tiles_y):
     """Tile lists: returns tile_starts [T+1] and entries [M] (Gaussian ids, front to back).
 
     `order` [V] holds the ids of the surviving Gaussians sorted by depth.
@@ -71,7 +71,7 @@ def bin_gaussians(means2d, extents, order, width, height, tiles_x, tiles_y):  # 
 
 
 @nb.njit(cache=True, inline="always")
-def _splat_box(u, v, ex, ey, x0, y0, width, height):  # type: ignore[no-untyped-def]
+def _splat_box(u, v, ex, ey, x0, y0, width, height):
     """Pixels of the tile at (x0, y0) whose centres may lie within (ex, ey) of (u, v).
 
     Pixel x has its centre at x + 0.5, so it is inside when u - ex - 0.5 <= x <= u + ex - 0.5;
@@ -92,7 +92,7 @@ def _splat_box(u, v, ex, ey, x0, y0, width, height):  # type: ignore[no-untyped-
 
 
 @nb.njit(parallel=True, cache=True)
-def forward(  # type: ignore[no-untyped-def]
+def forward(
     means2d, conics, opac, feats, extents, tile_starts, entries, width, height, tiles_x,
     alpha_min, alpha_max, t_min,
 ):  # fmt: skip
@@ -175,7 +175,7 @@ def forward(  # type: ignore[no-untyped-def]
 
 
 @nb.njit(parallel=True, cache=True)
-def backward(  # type: ignore[no-untyped-def]
+def backward(
     means2d, conics, opac, feats, extents, tile_starts, entries, width, height, tiles_x,
     alpha_min, alpha_max, trans, n_contrib, grad_acc, grad_trans,
 ):  # fmt: skip
@@ -270,7 +270,7 @@ def backward(  # type: ignore[no-untyped-def]
 
 
 @nb.njit(parallel=True, cache=True)
-def trace(  # type: ignore[no-untyped-def]
+def trace(
     means2d, conics, opac, extents, tile_starts, entries, width, height, tiles_x,
     alpha_min, alpha_max, t_min, masks,
 ):  # fmt: skip
@@ -337,7 +337,7 @@ def trace(  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True)
-def reduce_rows(entries, rows, n):  # type: ignore[no-untyped-def]
+def reduce_rows(entries, rows, n):
     """Sum per-entry rows [M, K] into per-Gaussian rows [n, K]."""
     out = np.zeros((n, rows.shape[1]), rows.dtype)
     for j in range(entries.shape[0]):
@@ -348,7 +348,7 @@ def reduce_rows(entries, rows, n):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True)
-def reduce_any(entries, flags, n):  # type: ignore[no-untyped-def]
+def reduce_any(entries, flags, n):
     """Per-Gaussian OR of per-entry flags [M] -> [n]."""
     out = np.zeros(n, np.bool_)
     for j in range(entries.shape[0]):

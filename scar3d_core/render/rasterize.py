@@ -91,7 +91,13 @@ def rasterize(
 
 
 def _finish(
-    acc: Tensor, trans: Tensor, visible: Tensor, radii: Tensor, means2d: Tensor, bg: Tensor, config: RasterConfig
+    acc: Tensor,
+    trans: Tensor,
+    visible: Tensor,
+    radii: Tensor,
+    means2d: Tensor,
+    bg: Tensor,
+    config: RasterConfig,
 ) -> RenderOutput:
     alpha = 1.0 - trans
     covered = alpha > config.depth_alpha_eps
@@ -126,10 +132,18 @@ def trace(
     features = torch.cat([rgb, proj.depths[:, None]], dim=1)
     acc, trans, visible, bins = _cpu.composite(proj, opacities, features, camera.width, camera.height, config)
     render = _finish(acc, trans, visible, proj.radii, proj.means2d, torch.zeros(3, dtype=model.dtype), config)
-    weights, n_pixels, n_in = _cpu.trace_bins(proj, opacities, bins, masks, camera.width, camera.height, config)
+    weights, n_pixels, n_in = _cpu.trace_bins(
+        proj, opacities, bins, masks, camera.width, camera.height, config
+    )
 
     px = torch.floor(proj.means2d).to(torch.int64)
-    on_image = proj.valid & (px[:, 0] >= 0) & (px[:, 0] < camera.width) & (px[:, 1] >= 0) & (px[:, 1] < camera.height)
+    on_image = (
+        proj.valid
+        & (px[:, 0] >= 0)
+        & (px[:, 0] < camera.width)
+        & (px[:, 1] >= 0)
+        & (px[:, 1] < camera.height)
+    )
     center_pixel = torch.where(on_image[:, None], px, torch.full_like(px, -1))
     safe = center_pixel.clamp_min(0)
     center_depth = render.depth[safe[:, 1], safe[:, 0]]

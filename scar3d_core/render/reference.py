@@ -41,7 +41,14 @@ def _dense_weights(
     z = p_cam[:, 2]
     in_front = z > config.near_plane
     zs = torch.where(in_front, z, torch.ones_like(z))
-    fx, fy, cx, cy, w_img, h_img = camera.fx, camera.fy, camera.cx, camera.cy, camera.width, camera.height
+    fx, fy, cx, cy, w_img, h_img = (
+        camera.fx,
+        camera.fy,
+        camera.cx,
+        camera.cy,
+        camera.width,
+        camera.height,
+    )
 
     def pinhole(p: Tensor) -> Tensor:
         return torch.stack([fx * p[0] / p[2] + cx, fy * p[1] / p[2] + cy])
@@ -65,7 +72,11 @@ def _dense_weights(
     valid = in_front & (det > 0) & (opac > config.alpha_min)
     cov_safe = torch.where(valid[:, None, None], cov2d, torch.eye(2, dtype=dtype).expand(n, 2, 2))
     inv = torch.linalg.inv(cov_safe)
-    center = torch.stack([pinhole(p) for p in torch.where(in_front[:, None], p_cam, clamped)]) if n else p_cam[:, :2]
+    center = (
+        torch.stack([pinhole(p) for p in torch.where(in_front[:, None], p_cam, clamped)])
+        if n
+        else p_cam[:, :2]
+    )
 
     ys, xs = torch.meshgrid(torch.arange(h_img, dtype=dtype), torch.arange(w_img, dtype=dtype), indexing="ij")
     pix = torch.stack([xs.flatten() + 0.5, ys.flatten() + 0.5], dim=1)  # [P, 2]
@@ -86,7 +97,10 @@ def _dense_weights(
 
 
 def rasterize_reference(
-    model: GaussianModel, camera: Camera, background: Tensor | None = None, config: RasterConfig | None = None
+    model: GaussianModel,
+    camera: Camera,
+    background: Tensor | None = None,
+    config: RasterConfig | None = None,
 ) -> dict[str, Tensor]:
     """Render with the dense reference. Returns color [H, W, 3], depth [H, W], alpha [H, W], visible [N]."""
     config = config or RasterConfig()

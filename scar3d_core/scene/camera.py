@@ -33,7 +33,9 @@ class Camera:
         if self.width <= 0 or self.height <= 0:
             raise CameraError(f"camera {self.name!r}: size must be positive, got {self.width}x{self.height}")
         if not (self.fx > 0 and self.fy > 0):
-            raise CameraError(f"camera {self.name!r}: focal lengths must be positive, got {self.fx}, {self.fy}")
+            raise CameraError(
+                f"camera {self.name!r}: focal lengths must be positive, got {self.fx}, {self.fy}"
+            )
         if tuple(self.cam_from_world.shape) != (4, 4):
             raise CameraError(
                 f"camera {self.name!r}: cam_from_world must be 4x4, got {tuple(self.cam_from_world.shape)}"
@@ -83,7 +85,13 @@ class Camera:
         """The same camera resampled to another image size (intrinsics scaled per axis)."""
         sx, sy = width / self.width, height / self.height
         return replace(
-            self, width=width, height=height, fx=self.fx * sx, fy=self.fy * sy, cx=self.cx * sx, cy=self.cy * sy
+            self,
+            width=width,
+            height=height,
+            fx=self.fx * sx,
+            fy=self.fy * sy,
+            cx=self.cx * sx,
+            cy=self.cy * sy,
         )
 
     def with_pose(self, cam_from_world: Tensor) -> Camera:
@@ -168,11 +176,16 @@ def look_at(eye: Tensor, target: Tensor, up: Tensor | None = None) -> Tensor:
     up_vec = torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64) if up is None else up.double()
     z = target - eye
     z = z / z.norm()
-    x = torch.linalg.cross(z, -up_vec)
+    x = torch.linalg.cross(-up_vec, z)
     if x.norm() < 1e-9:  # looking straight along `up`: pick any perpendicular
-        x = torch.linalg.cross(z, torch.tensor([1.0, 0.0, 0.0], dtype=torch.float64))
+        x = torch.linalg.cross(torch.tensor([0.0, 1.0, 0.0], dtype=torch.float64), z)
     x = x / x.norm()
     y = torch.linalg.cross(z, x)
     world_from_cam = torch.eye(4, dtype=torch.float64)
-    world_from_cam[:3, 0], world_from_cam[:3, 1], world_from_cam[:3, 2], world_from_cam[:3, 3] = x, y, z, eye
+    world_from_cam[:3, 0], world_from_cam[:3, 1], world_from_cam[:3, 2], world_from_cam[:3, 3] = (
+        x,
+        y,
+        z,
+        eye,
+    )
     return rigid_inverse(world_from_cam)

@@ -86,7 +86,7 @@ class GaussianModel:
             "sh": self.sh,
         }
 
-    def map(self, fn) -> GaussianModel:  # type: ignore[no-untyped-def]
+    def map(self, fn) -> GaussianModel:
         """A new model with `fn` applied to every parameter tensor."""
         return GaussianModel(**{k: fn(v) for k, v in self.parameters().items()})
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,9 +27,11 @@ _PLY_TYPES = {
     "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
 }  # fmt: skip
 
-_REQUIRED = ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity"] + [f"scale_{i}" for i in range(3)] + [
-    f"rot_{i}" for i in range(4)
-]
+_REQUIRED = (
+    ["x", "y", "z", "f_dc_0", "f_dc_1", "f_dc_2", "opacity"]
+    + [f"scale_{i}" for i in range(3)]
+    + [f"rot_{i}" for i in range(4)]
+)
 
 
 def write_ply(model: GaussianModel, path: str | os.PathLike[str]) -> None:
@@ -83,7 +86,8 @@ def read_ply(path: str | os.PathLike[str], dtype: torch.dtype = torch.float32) -
     if missing:
         raise PlyFormatError(
             f"{path} is a PLY but not a 3D Gaussian Splatting file: missing {', '.join(missing)}. "
-            "Export the scene from a 3DGS trainer (reference layout: x y z f_dc_* f_rest_* opacity scale_* rot_*)."
+            "Export the scene from a 3DGS trainer "
+            "(reference layout: x y z f_dc_* f_rest_* opacity scale_* rot_*)."
         )
     rest_names = sorted(
         (name for name in values if name.startswith("f_rest_")), key=lambda s: int(s.split("_")[-1])
@@ -155,15 +159,15 @@ def _read_vertices(
         need = count * len(fields)
         if len(rows) < need:
             raise PlyFormatError(f"{path}: ascii PLY is truncated ({len(rows)} of {need} values)")
-        table = np.array(rows[:need], dtype=np.float64).reshape(count, len(fields))
-        return {name: table[:, i] for i, (name, _) in enumerate(fields)}
+        values = np.array(rows[:need], dtype=np.float64).reshape(count, len(fields))
+        return {name: values[:, i] for i, (name, _) in enumerate(fields)}
     order = "<" if fmt == "binary_little_endian" else ">"
     dtype = np.dtype([(name, order + code) for name, code in fields])
     need = dtype.itemsize * count
     if len(body) < need:
         raise PlyFormatError(f"{path}: PLY is truncated ({len(body)} of {need} bytes of vertex data)")
-    table = np.frombuffer(body, dtype=dtype, count=count)
-    return {name: table[name] for name, _ in fields}
+    records: Any = np.frombuffer(body, dtype=dtype, count=count)
+    return {name: records[name] for name, _ in fields}
 
 
 __all__ = ["read_ply", "write_ply", "num_sh_bases"]

@@ -67,7 +67,9 @@ def surface_scene(
     margin = cfg.view_margin
     u = (rand(n) * (1 + 2 * margin) - margin) * camera.width
     v = (rand(n) * (1 + 2 * margin) - margin) * camera.height
-    rays_cam = torch.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, torch.ones(n, dtype=dt)], 1)
+    rays_cam = torch.stack(
+        [(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, torch.ones(n, dtype=dt)], 1
+    )
     world_from_cam = camera.world_from_cam.to(dt)
     dirs = rays_cam @ world_from_cam[:3, :3].T
     origin = world_from_cam[:3, 3]
@@ -94,7 +96,11 @@ def surface_scene(
 
     phase = points / cfg.texture_period * 2 * math.pi
     base = 0.5 + 0.35 * torch.stack(
-        [torch.sin(phase[:, 0]) * torch.cos(phase[:, 1]), torch.sin(phase[:, 1] + phase[:, 2]), torch.cos(phase[:, 2])],
+        [
+            torch.sin(phase[:, 0]) * torch.cos(phase[:, 1]),
+            torch.sin(phase[:, 1] + phase[:, 2]),
+            torch.cos(phase[:, 2]),
+        ],
         dim=1,
     )
     base = (base + 0.1 * (rand(n, 3) - 0.5)).clamp(0.02, 0.98)

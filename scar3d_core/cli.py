@@ -1,0 +1,135 @@
+"""The `scar3d` command line."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+from typing import Annotated
+
+import torch
+import typer
+
+from scar3d_core import __version__
+from scar3d_core.errors import Scar3dError
+from scar3d_core.render import RasterConfig, rasterize
+from scar3d_core.scene import Camera, read_ply, write_ply
+from scar3d_core.scene.imageio import depth_to_image, save_image
+from scar3d_core.scene.random_scene import default_camera, surface_scene
+
+app = typer.Typer(
+    help="scar3d: keep 3D Gaussian Splatting models of real places up to date.",
+    no_args_is_help=True,
+)
+render_app = typer.Typer(help="Render Gaussian scenes to images.", no_args_is_help=True)
+app.add_typer(render_app, name="render")
+
+
+def _fail(exc: Exception) -> typer.Exit:
+    typer.secho(f"error: {exc}", err=True, fg=typer.colors.RED)
+    return typer.Exit(code=2)
+
+
+@app.command()
+def version() -> None:
+    """Print the scar3d version."""
+    typer.echo(__version__)
+
+
+def _parse_background(text: str) -> torch.Tensor:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError as exc:
+        raise typer.BadParameter("background must be three numbers in [0, 1], e.g. 1,1,1") from exc
+    if len(values) != 3:
+        raise typer.BadParameter("background must be three numbers in [0, 1], e.g. 1,1,1")
+    return torch.tensor(values)
+
+
+def _render_to(out_dir: Path, model, camera: Camera, background: torch.Tensor) -> dict[str, float]:
+    start = time.perf_counter()
+    with torch.no_grad():
+        result = rasterize(model, camera, background=background, config=RasterConfig())
+    elapsed = time.perf_counter() - start
+    save_image(out_dir / "render.png", result.color)
+    save_image(out_dir / "depth.png", depth_to_image(result.depth, result.alpha))
+    return {"seconds": elapsed, "coverage": float(result.alpha.mean())}
+
+
+@render_app.command("random")
+def render_random(
+    out: Annotated[
+        Path, typer.Option(help="Output folder for scene.ply, cameras.json, render.png, depth.png.")
+    ] = Path("demo_out"),
+    gaussians: Annotated[int, typer.Option(min=1, help="Number of Gaussians.")] = 50_000,
+    width: Annotated[int, typer.Option(min=16, help="Image width in pixels.")] = 320,
+    height: Annotated[int, typer.Option(min=16, help="Image height in pixels.")] = 240,
+    seed: Annotated[int, typer.Option(help="Random seed: the same seed gives the same scene.")] = 0,
+    background: Annotated[str, typer.Option(help="Background colour r,g,b in [0, 1].")] = "0,0,0",
+) -> None:
+    """Make a random room-shaped Gaussian scene, save it as a 3DGS PLY and render it."""
+    bg = _parse_background(background)
+    camera = default_camera(width, height)
+    model = surface_scene(gaussians, camera, seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+    write_ply(model, out / "scene.ply")
+    (out / "cameras.json").write_text(json.dumps([camera.to_dict()], indent=1))
+    stats = _render_to(out, model, camera, bg)
+    typer.echo(
+        f"rendered {gaussians} Gaussians at {width}x{height} in {stats['seconds'] * 1000:.0f} ms "
+        f"(coverage {stats['coverage']:.2f})"
+    )
+    typer.echo(f"wrote {out / 'render.png'} (depth: {out / 'depth.png'}, scene: {out / 'scene.ply'})")
+
+
+@render_app.command("ply")
+def render_ply(
+    scene: Annotated[Path, typer.Argument(help="A 3DGS PLY file (reference layout).")],
+    cameras: Annotated[Path, typer.Option(help="cameras.json: a list of cameras or a {name: camera} map.")],
+    out: Annotated[Path, typer.Option(help="Output folder for render.png and depth.png.")] = Path(
+        "render_out"
+    ),
+    view: Annotated[
+        str | None, typer.Option(help="Name of the camera to render (default: the first).")
+    ] = None,
+    background: Annotated[str, typer.Option(help="Background colour r,g,b in [0, 1].")] = "0,0,0",
+) -> None:
+    """Render a PLY scene from one of the cameras in a cameras.json."""
+    bg = _parse_background(background)
+    try:
+        model = read_ply(scene)
+        camera = _pick_camera(cameras, view)
+        stats = _render_to(out, model, camera, bg)
+    except Scar3dError as exc:
+        raise _fail(exc) from exc
+    typer.echo(f"rendered {len(model)} Gaussians from {camera.name!r} in {stats['seconds'] * 1000:.0f} ms")
+    typer.echo(f"wrote {out / 'render.png'} (depth: {out / 'depth.png'})")
+
+
+def _pick_camera(path: Path, view: str | None) -> Camera:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise Scar3dError(f"{path}: cannot read cameras ({exc}); expected a JSON list or object") from exc
+    if isinstance(data, dict):
+        entries = [(name, entry) for name, entry in data.items()]
+    elif isinstance(data, list):
+        entries = [(str(entry.get("name", i)), entry) for i, entry in enumerate(data)]
+    else:
+        raise Scar3dError(f"{path}: expected a list of cameras or a {{name: camera}} object")
+    if not entries:
+        raise Scar3dError(f"{path}: holds no cameras")
+    if view is None:
+        name, entry = entries[0]
+        return Camera.from_dict(entry, name)
+    for name, entry in entries:
+        if name == view:
+            return Camera.from_dict(entry, name)
+    names = ", ".join(name for name, _ in entries[:10])
+    raise Scar3dError(
+        f"{path}: no camera named {view!r} (have: {names}{', ...' if len(entries) > 10 else ''})"
+    )
+
+
+if __name__ == "__main__":
+    app()

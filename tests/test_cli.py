@@ -1,0 +1,62 @@
+import json
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from typer.testing import CliRunner
+
+from scar3d_core.cli import app
+
+runner = CliRunner()
+
+
+def test_render_random_then_ply(tmp_path: Path) -> None:
+    out = tmp_path / "demo"
+    result = runner.invoke(
+        app,
+        [
+            "render",
+            "random",
+            "--out",
+            str(out),
+            "--gaussians",
+            "3000",
+            "--width",
+            "64",
+            "--height",
+            "48",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert str(out / "render.png") in result.output
+    image = np.asarray(Image.open(out / "render.png"))
+    assert image.shape == (48, 64, 3) and image.std() > 5  # a picture, not a blank
+    cameras = json.loads((out / "cameras.json").read_text())
+    again = tmp_path / "again"
+    result = runner.invoke(
+        app,
+        [
+            "render",
+            "ply",
+            str(out / "scene.ply"),
+            "--cameras",
+            str(out / "cameras.json"),
+            "--out",
+            str(again),
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert cameras[0]["width"] == 64
+    assert np.array_equal(np.asarray(Image.open(again / "render.png")), image)
+
+
+def test_render_ply_errors_say_what_to_do(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.ply"
+    bad.write_text("not a ply at all")
+    cams = tmp_path / "cams.json"
+    cams.write_text("[]")
+    result = runner.invoke(app, ["render", "ply", str(bad), "--cameras", str(cams)])
+    assert result.exit_code == 2
+    assert "not a PLY file" in result.output
+    result = runner.invoke(app, ["render", "random", "--out", str(tmp_path / "x"), "--background", "red"])
+    assert result.exit_code != 0 and "three numbers" in result.output
