@@ -25,10 +25,10 @@ class SurfaceSceneConfig:
     """The room spans [-e, e] in x and y (metres)."""
     room_height: float = 2.5
     """The room spans [0, height] in z."""
-    screen_sigma_px: float = 0.8
+    screen_sigma_px: float = 0.5
     """Standard deviation of a splat across the surface, in pixels of the reference camera
-    (with the 0.3 px^2 low-pass and opacity-aware culling this gives a median radius of ~3 px)."""
-    footprint_spread: float = 0.5
+    (with the 0.3 px^2 low-pass and opacity-aware culling this gives a median radius of 3 px)."""
+    footprint_spread: float = 1.0
     """Log-normal spread of the splat size (standard deviation of the log)."""
     thickness_ratio: float = 0.1
     """Thickness of a splat along the surface normal relative to its width."""
