@@ -131,5 +131,66 @@ def _pick_camera(path: Path, view: str | None) -> Camera:
     )
 
 
+@app.command()
+def synth(
+    out: Annotated[
+        Path, typer.Argument(help="Output folder (a scenario, or one folder per scenario with --suite).")
+    ],
+    suite: Annotated[
+        str | None, typer.Option(help="Generate a named suite: 'standard' (15 scenarios) or 'smoke'.")
+    ] = None,
+    layout_seed: Annotated[
+        int, typer.Option(help="Room: the same seed gives the same room and pre-change walk.")
+    ] = 0,
+    change: Annotated[str, typer.Option(help="insert, remove, translate, rotate or mixed.")] = "insert",
+    objects: Annotated[int, typer.Option(min=1, help="Number of changed objects.")] = 1,
+    seed: Annotated[int, typer.Option(help="Seed of the changes and of the post/test cameras.")] = 0,
+    pre_views: Annotated[int, typer.Option(min=2, help="Views of the dense pre-change walk.")] = 60,
+    post_views: Annotated[int, typer.Option(min=1, help="Sparse post-change views.")] = 8,
+    test_views: Annotated[int, typer.Option(min=0, help="Held-out post-change views.")] = 4,
+    width: Annotated[int, typer.Option(min=16, help="Image width.")] = 320,
+    height: Annotated[int, typer.Option(min=16, help="Image height.")] = 240,
+    fov: Annotated[float, typer.Option(help="Horizontal field of view in degrees.")] = 70.0,
+    supersample: Annotated[
+        int, typer.Option(min=1, max=4, help="Colour rays per pixel along each axis.")
+    ] = 2,
+    shadows: Annotated[bool, typer.Option(help="Cast shadows from the point lights.")] = True,
+    preview: Annotated[
+        bool, typer.Option(help="Also write preview.png: pre views, post views, masks.")
+    ] = False,
+) -> None:
+    """Generate synthetic change scenarios with exact ground truth (layout: docs/datasets.md)."""
+    from dataclasses import replace
+
+    from scar3d_core.synthetic import ScenarioConfig, generate_scenario, get_suite, load_scene
+    from scar3d_core.synthetic.cameras import CameraConfig
+    from scar3d_core.synthetic.preview import contact_sheet
+
+    cams = CameraConfig(width=width, height=height, fov_x_deg=fov, pre_views=pre_views, post_views=post_views,
+                        test_views=test_views)  # fmt: skip
+    base = ScenarioConfig(layout_seed=layout_seed, change=change, objects=objects, seed=seed,
+                          supersample=supersample, shadows=shadows, cameras=cams)  # fmt: skip
+    try:
+        scenarios = (
+            {n: replace(c, cameras=cams) for n, c in get_suite(suite, base).items()} if suite else {"": base}
+        )
+        cache: dict[tuple[object, ...], list] = {}  # type: ignore[type-arg]
+        for name, config in scenarios.items():
+            folder = out / name if name else out
+            start = time.perf_counter()
+
+            def report(done: int, total: int, message: str, name: str = name) -> None:
+                if done == total:
+                    typer.echo(f"{name or 'scenario'}: {message} done ({total})")
+
+            generate_scenario(folder, config, progress=report, pre_images=cache)
+            line = f"wrote {folder} in {time.perf_counter() - start:.1f} s"
+            if preview:
+                line += f"; preview: {contact_sheet(load_scene(folder), folder / 'preview.png')}"
+            typer.echo(line)
+    except Scar3dError as exc:
+        raise _fail(exc) from exc
+
+
 if __name__ == "__main__":
     app()

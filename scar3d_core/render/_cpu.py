@@ -34,7 +34,8 @@ def bin_projection(proj: Projection, width: int, height: int) -> TileBins:
     valid = _np(proj.valid)
     ids = np.flatnonzero(valid)
     depths = _np(proj.depths)[ids]
-    order = ids[np.argsort(depths, kind="stable")].astype(np.int64)
+    # Introsort: deterministic, and ties in depth (e.g. freshly cloned Gaussians) are identical splats.
+    order = ids[np.argsort(depths)].astype(np.int64)
     starts, entries = kernels.bin_gaussians(
         _np(proj.means2d), _np(proj.extents), order, width, height, tiles_x, tiles_y
     )
