@@ -168,10 +168,10 @@ def render_markdown(
     return "\n".join(lines) + "\n"
 
 
-def write_section(path: Path, section: str) -> None:
-    """Replace this benchmark's section of a shared markdown file, keeping the others."""
+def write_section(path: Path, section: str, mark: str = MARK) -> None:
+    """Replace one benchmark's section (between its start/end marks) of a shared markdown file."""
     text = path.read_text() if path.exists() else "# Benchmarks\n\n"
-    start, end = f"<!-- {MARK}:start -->", f"<!-- {MARK}:end -->"
+    start, end = f"<!-- {mark}:start -->", f"<!-- {mark}:end -->"
     if start in text and end in text:
         before, rest = text.split(start, 1)
         after = rest.split(end, 1)[1].lstrip("\n")
