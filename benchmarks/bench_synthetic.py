@@ -61,8 +61,9 @@ def main() -> None:
         "## Synthetic scenario generation",
         "",
         f"`benchmarks/bench_synthetic.py`, {time.strftime('%Y-%m-%d')}, on {machine()}.",
-        f"One scenario = {base.cameras.pre_views} pre + {base.cameras.post_views} post + {base.cameras.test_views} "
-        f"test views at {base.cameras.width}x{base.cameras.height}, {base.supersample}x{base.supersample} "
+        f"One scenario = {base.cameras.pre_views} pre + {base.cameras.post_views} post + "
+        f"{base.cameras.test_views} test views at {base.cameras.width}x{base.cameras.height}, "
+        f"{base.supersample}x{base.supersample} "
         "supersampling, shadows, masks/ids/depth of both states; each from scratch in a fresh process "
         "(first-run kernel compile or cache load included). Budget: 90 s.",
         "",
