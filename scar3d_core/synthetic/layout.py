@@ -13,6 +13,8 @@ from scar3d_core.synthetic.scene import LightingConfig, Material, Part, SceneObj
 
 PROP_CATEGORIES = ("box", "cylinder", "sphere", "cone", "torus", "blob", "lblock")
 SYMMETRIC = {"cylinder", "sphere", "cone", "torus"}  # about the vertical axis
+MIN_ASPECT = 1.3
+"""A box or blob counts as asymmetric (worth rotating) when its footprint's sides differ by this ratio."""
 
 
 @dataclass(frozen=True)
@@ -27,6 +29,8 @@ class LayoutConfig:
     """Floor to ceiling."""
     props: tuple[int, int] = (12, 18)
     """Number of small objects (inclusive range)."""
+    min_asymmetric_props: int = 5
+    """At least this many small objects change their silhouette when turned (so rotations show)."""
     floor_prop_share: float = 0.2
     """Fraction of small objects placed on the floor (they are drawn larger)."""
     prop_gap: float = 0.03
@@ -191,14 +195,20 @@ def make_sofa(oid: int, rng: np.random.Generator) -> tuple[SceneObject, list[Sur
     ]
 
 
-def make_prop(oid: int, category: str, rng: np.random.Generator, scale: float = 1.0) -> SceneObject:
-    """A small object with its origin at the centre of its base."""
+def make_prop(
+    oid: int, category: str, rng: np.random.Generator, scale: float = 1.0, elongated: bool = False
+) -> SceneObject:
+    """A small object with its origin at the centre of its base; `elongated` boxes are never near-square."""
     mat = _material(rng, True, None, 0.04 * scale)
     u = lambda lo, hi: float(rng.uniform(lo, hi)) * scale  # noqa: E731
     seed = int(rng.integers(0, 1000))
+    sides: tuple[float, float] | None = None  # footprint sides of shapes whose turn may not show
     if category == "box":
         a, b, c = u(0.04, 0.12), u(0.03, 0.08), u(0.03, 0.12)
+        if elongated:
+            b = a / float(rng.uniform(1.5, 2.5))
         parts, foot, height = [_box((a, b, c), (0.0, 0.0, c), mat)], math.hypot(a, b), 2 * c
+        sides = (a, b)
     elif category == "cylinder":
         r, h = u(0.03, 0.07), u(0.04, 0.12)
         parts, foot, height = [Part(raycast.CYLINDER, (r, h, 0.0, 0.0), (0.0, 0.0, h), mat)], r, 2 * h
@@ -219,6 +229,7 @@ def make_prop(oid: int, category: str, rng: np.random.Generator, scale: float = 
         rx, ry, rz, amp = u(0.05, 0.1), u(0.04, 0.08), u(0.04, 0.08), 0.012 * scale
         part = Part(raycast.BLOB, (rx, ry, rz, amp), (0.0, 0.0, rz + amp), mat, seed=seed)
         parts, foot, height = [part], max(rx, ry) + amp, 2 * (rz + amp)
+        sides = (rx, ry)
     elif category == "lblock":
         a, b, c = u(0.06, 0.1), u(0.025, 0.04), u(0.025, 0.05)
         mat2 = _material(rng, True, None, 0.04 * scale)
@@ -229,9 +240,13 @@ def make_prop(oid: int, category: str, rng: np.random.Generator, scale: float = 
         foot, height = math.hypot(a, a) + b, 2 * c
     else:
         raise ValueError(f"unknown prop category {category!r}")
+    # The bounding circle of all parts in the xy plane (conservative for composite shapes).
+    foot = max(foot, *(math.hypot(*p.offset[:2]) + math.hypot(*p.local_half_extents()[:2]) for p in parts))
+    # A turn about z must change the silhouette visibly: round shapes and near-square boxes do not count.
+    symmetric = category in SYMMETRIC or (sides is not None and max(sides) < MIN_ASPECT * min(sides))
     return SceneObject(
         oid, f"obj{oid:03d}_{category}", category, parts, np.zeros(3), movable=True,
-        symmetric=category in SYMMETRIC, footprint=foot, height=height,
+        symmetric=symmetric, footprint=foot, height=height,
     )  # fmt: skip
 
 
@@ -352,6 +367,15 @@ def make_layout(seed: int, config: LayoutConfig | None = None) -> Layout:
         category = PROP_CATEGORIES[int(rng.integers(len(PROP_CATEGORIES)))]
         prop = make_prop(layout.next_id, category, rng, scale=2.0 if on_floor else 1.0)
         placed = place_on(prop, surface, layout, rng, cfg)
+        if placed is not None:
+            layout.state.objects.append(placed)
+            layout.next_id += 1
+    for _ in range(4 * cfg.min_asymmetric_props):
+        if sum(o.movable and not o.symmetric for o in layout.state.objects) >= cfg.min_asymmetric_props:
+            break
+        surface = prop_surfaces[int(rng.integers(len(prop_surfaces)))]
+        category = "lblock" if rng.uniform() < 0.5 else "box"
+        placed = place_on(make_prop(layout.next_id, category, rng, elongated=True), surface, layout, rng, cfg)
         if placed is not None:
             layout.state.objects.append(placed)
             layout.next_id += 1

@@ -66,9 +66,11 @@ def test_masks_lie_inside_the_changed_objects_boxes(translated: Path) -> None:
     before, after = change["before"], change["after"]
     assert before["box_min"][2] == pytest.approx(after["box_min"][2])  # still on the same surface
     assert before["support"] == after["support"]
-    apart = np.array(after["box_min"][:2]) > np.array(before["box_max"][:2])
-    apart |= np.array(after["box_max"][:2]) < np.array(before["box_min"][:2])
-    assert apart.any(), "the object moved clear of where it was"
+    lo0, hi0 = np.array(before["box_min"][:2]), np.array(before["box_max"][:2])
+    lo1, hi1 = np.array(after["box_min"][:2]), np.array(after["box_max"][:2])
+    moved = np.linalg.norm((lo1 + hi1) / 2 - (lo0 + hi0) / 2)
+    size = max(np.linalg.norm(hi0 - lo0), np.linalg.norm(hi1 - lo1)) / 2
+    assert moved > 1.5 * size, "the object moved well clear of where it was"
 
 
 def test_files_cameras_and_colmap_model(translated: Path) -> None:
@@ -123,7 +125,7 @@ def test_standard_suite_covers_types_counts_rooms() -> None:
     combos = {(c.change, c.objects) for c in suite.values()}
     assert combos == {(t, n) for t in CHANGE_TYPES for n in (1, 2, 4)}
     assert len({c.layout_seed for c in suite.values()}) >= 3
-    for config in list(suite.values())[:5]:
+    for config in suite.values():
         _, _, changes = state_of(config)
         assert len(changes) == config.objects
 
