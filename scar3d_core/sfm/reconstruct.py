@@ -41,13 +41,31 @@ class SfmAttempt:
     """Minimum triangulation angle (degrees) of the initial pair."""
     guided_matching: bool = False
     """Re-match pairs guided by their two-view geometry (more matches, slower)."""
+    structure_less_fallback: bool = False
+    """Register an image from 2D-2D matches when it has too few 2D-3D ones (COLMAP 3.12+)."""
+    abs_pose_max_error: float = 12.0
+    """RANSAC reprojection threshold (pixels) when registering an image."""
+    max_reg_trials: int = 3
+    """How often the mapper retries registering an image."""
 
+
+BRIDGE = SfmAttempt(
+    "bridge", min_num_matches=6, abs_pose_min_num_inliers=6, abs_pose_min_inlier_ratio=0.02,
+    abs_pose_max_error=16.0, max_reg_trials=10,
+)  # fmt: skip
+"""Continues mapping from the largest model to pull in the images of smaller, disjoint models."""
 
 DEFAULT_ATTEMPTS = (
     SfmAttempt("default"),
     SfmAttempt(
-        "relaxed", min_num_matches=10, init_min_num_inliers=50, abs_pose_min_num_inliers=15,
-        abs_pose_min_inlier_ratio=0.1, init_min_tri_angle=8.0, guided_matching=True,
+        "relaxed",
+        min_num_matches=10,
+        init_min_num_inliers=50,
+        abs_pose_min_num_inliers=15,
+        abs_pose_min_inlier_ratio=0.1,
+        init_min_tri_angle=8.0,
+        guided_matching=True,
+        structure_less_fallback=True,
     ),  # fmt: skip
 )
 
@@ -69,6 +87,9 @@ class SfmConfig:
     here); None leaves COLMAP's own prior (focal = 1.2 x the larger image side)."""
     max_num_features: int = 8192
     """SIFT features per image."""
+    peak_threshold: float = 0.002
+    """SIFT detection threshold (COLMAP's default is 0.02 / 3); lower finds more features in
+    low-contrast photos."""
     domain_size_pooling: bool = True
     """DSP-SIFT descriptors: more robust matching across viewpoint changes."""
     estimate_affine_shape: bool = False
@@ -77,6 +98,9 @@ class SfmConfig:
     """Tried in order until the largest model registers `target_fraction` of the images."""
     target_fraction: float = 0.95
     """Stop trying once this share of the images is registered in one model."""
+    bridge: SfmAttempt | None = BRIDGE
+    """If no attempt reaches the target, continue mapping from the best model with these looser
+    registration settings (None: keep the best model as it is)."""
     num_threads: int = -1
     """Threads for pycolmap (-1: all cores)."""
     seed: int = 0
@@ -116,7 +140,9 @@ def _check_images(images_dir: Path, names: list[str], shared: bool) -> tuple[int
             with Image.open(images_dir / name) as img:
                 sizes.setdefault(img.size, []).append(name)
         except Exception as exc:  # PIL raises many types for broken files
-            raise SfmError(f"{images_dir / name}: not a readable image ({exc}); remove or replace it") from exc
+            raise SfmError(
+                f"{images_dir / name}: not a readable image ({exc}); remove or replace it"
+            ) from exc
     if shared and len(sizes) > 1:
         desc = ", ".join(f"{w}x{h}: {len(v)} (e.g. {v[0]})" for (w, h), v in sizes.items())
         raise SfmError(f"images have different sizes ({desc}) but one shared camera is required; resize them")
@@ -161,6 +187,7 @@ def reconstruct(
         extraction.num_threads = cfg.num_threads
         extraction.sift.max_num_features = cfg.max_num_features
         extraction.sift.domain_size_pooling = cfg.domain_size_pooling
+        extraction.sift.peak_threshold = cfg.peak_threshold
         extraction.sift.estimate_affine_shape = cfg.estimate_affine_shape
         mode = pycolmap.CameraMode.SINGLE if cfg.shared_camera else pycolmap.CameraMode.PER_IMAGE
         report(f"{attempt.name}: features", base)
@@ -175,25 +202,39 @@ def reconstruct(
         else:
             pairing = pycolmap.SequentialPairingOptions()
             pairing.overlap = cfg.sequential_overlap
-            pycolmap.match_sequential(db, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
-        pipeline = pycolmap.IncrementalPipelineOptions()
-        pipeline.num_threads = cfg.num_threads
-        pipeline.random_seed = cfg.seed
-        pipeline.min_num_matches = attempt.min_num_matches
-        pipeline.mapper.init_min_num_inliers = attempt.init_min_num_inliers
-        pipeline.mapper.abs_pose_min_num_inliers = attempt.abs_pose_min_num_inliers
-        pipeline.mapper.abs_pose_min_inlier_ratio = attempt.abs_pose_min_inlier_ratio
-        pipeline.mapper.init_min_tri_angle = attempt.init_min_tri_angle
-        pipeline.ba_refine_principal_point = False
+            pycolmap.match_sequential(
+                db, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu
+            )
         report(f"{attempt.name}: mapping", base + 0.5 * span)
-        models = pycolmap.incremental_mapping(db, images_dir, folder / "sparse", options=pipeline)
-        result = _pick(models, folder, names, attempt.name, start, history)
+        models = pycolmap.incremental_mapping(
+            db, images_dir, folder / "sparse", options=_pipeline(attempt, cfg)
+        )
+        result = _pick(models, folder / "sparse", names, attempt.name, start, history)
         history.append({"attempt": attempt.name, "registered": len(result.registered) if result else 0,
                         "models": [m.num_reg_images() for m in models.values()]})  # fmt: skip
         if result is not None and (best is None or len(result.registered) > len(best.registered)):
             best = result
         if best is not None and best.fraction >= cfg.target_fraction:
             break
+    if (
+        best is not None
+        and best.fraction < cfg.target_fraction
+        and cfg.bridge is not None
+        and best.unregistered
+    ):
+        report("bridge: mapping", 0.95)
+        out = best.model_dir.parent.parent / "bridged"  # model_dir is <attempt>/sparse/<key>
+        shutil.rmtree(out, ignore_errors=True)
+        out.mkdir()
+        db = best.model_dir.parent.parent / "database.db"
+        models = pycolmap.incremental_mapping(
+            db, images_dir, out, options=_pipeline(cfg.bridge, cfg), input_path=best.model_dir
+        )
+        bridged = _pick(models, out, names, f"{best.attempt}+bridge", start, history)
+        history.append({"attempt": "bridge", "registered": len(bridged.registered) if bridged else 0,
+                        "models": [m.num_reg_images() for m in models.values()]})  # fmt: skip
+        if bridged is not None and len(bridged.registered) > len(best.registered):
+            best = bridged
     if best is None:
         raise SfmError(
             f"SfM found no model in {images_dir} ({len(names)} images): the views may not overlap or lack "
@@ -205,14 +246,33 @@ def reconstruct(
     return best
 
 
-def _pick(models: dict[int, Any], folder: Path, names: list[str], attempt: str, start: float,
+def _pipeline(attempt: SfmAttempt, cfg: SfmConfig) -> Any:
+    pipeline = pycolmap.IncrementalPipelineOptions()
+    pipeline.num_threads = cfg.num_threads
+    pipeline.random_seed = cfg.seed
+    pipeline.min_num_matches = attempt.min_num_matches
+    pipeline.mapper.init_min_num_inliers = attempt.init_min_num_inliers
+    pipeline.mapper.abs_pose_min_num_inliers = attempt.abs_pose_min_num_inliers
+    pipeline.mapper.abs_pose_min_inlier_ratio = attempt.abs_pose_min_inlier_ratio
+    pipeline.mapper.abs_pose_max_error = attempt.abs_pose_max_error
+    pipeline.mapper.max_reg_trials = attempt.max_reg_trials
+    pipeline.mapper.init_min_tri_angle = attempt.init_min_tri_angle
+    pipeline.ba_refine_principal_point = False
+    pipeline.structure_less_registration_fallback = attempt.structure_less_fallback
+    return pipeline
+
+
+def _pick(models: dict[int, Any], sparse: Path, names: list[str], attempt: str, start: float,
           history: list[dict[str, Any]]) -> SfmResult | None:  # fmt: skip
+    """The largest of `models`, written under sparse/<key> (or directly in `sparse` when it holds one)."""
     if not models:
         return None
     key, rec = max(models.items(), key=lambda kv: kv[1].num_reg_images())
-    model_dir = folder / "sparse" / str(key)
+    model_dir = sparse / str(key) if (sparse / str(key)).is_dir() else sparse
     registered = sorted(img.name for img in rec.images.values() if img.has_pose)
-    others = {name: i for i, m in models.items() if i != key for name in (im.name for im in m.images.values())}
+    others = {
+        name: i for i, m in models.items() if i != key for name in (im.name for im in m.images.values())
+    }
     unregistered = {
         n: (f"registered only in a separate model ({len(models)} models; their views do not overlap this one)"
             if n in others else "too few verified matches to the registered images")

@@ -1,0 +1,66 @@
+"""Compare camera poses up to a similarity transform (SfM frames are arbitrary)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity (scale s, rotation R [3, 3], translation t [3]) minimising |s R src + t - dst|^2.
+
+    src, dst: [N, 3] corresponding points, N >= 3 and not collinear.
+    """
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / len(src)
+    u, d, vt = np.linalg.svd(cov)
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[2, 2] = -1.0
+    rot = u @ sign @ vt
+    scale = float(np.trace(np.diag(d) @ sign) / (xs**2).sum(1).mean())
+    return scale, rot, mu_d - scale * rot @ mu_s
+
+
+@dataclass
+class PoseErrors:
+    """Errors of estimated poses after the best similarity alignment to ground truth."""
+
+    rotation_deg: np.ndarray  # [N]
+    center_error: np.ndarray  # [N] in ground-truth units
+    extent: float  # largest distance between two ground-truth camera centres (approx.: bounding-box diagonal)
+
+    @property
+    def median_rotation_deg(self) -> float:
+        return float(np.median(self.rotation_deg))
+
+    @property
+    def median_center_error_fraction(self) -> float:
+        return float(np.median(self.center_error) / self.extent)
+
+
+def pose_errors(est_cam_from_world: np.ndarray, gt_cam_from_world: np.ndarray) -> PoseErrors:
+    """Align estimated camera centres to ground truth (Umeyama) and measure rotation and centre errors.
+
+    Both arguments: [N, 4, 4] (or [N, 3, 4]) cam_from_world of the same N images.
+    """
+
+    def centers(p: np.ndarray) -> np.ndarray:
+        return -np.einsum("nji,nj->ni", p[:, :3, :3], p[:, :3, 3])
+
+    c_est, c_gt = centers(est_cam_from_world), centers(gt_cam_from_world)
+    scale, rot, trans = umeyama(c_est, c_gt)
+    aligned = scale * c_est @ rot.T + trans
+    # world_gt = s R world_est + t, so R_gt ~ R_est R^T.
+    r_est = est_cam_from_world[:, :3, :3] @ rot.T
+    rel = np.einsum("nij,nkj->nik", r_est, gt_cam_from_world[:, :3, :3])
+    cos = np.clip((np.trace(rel, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    extent = float(np.linalg.norm(c_gt.max(0) - c_gt.min(0)))
+    return PoseErrors(np.degrees(np.arccos(cos)), np.linalg.norm(aligned - c_gt, axis=1), extent)
+
+
+def rotation_angle_deg(rot: np.ndarray) -> float:
+    return math.degrees(math.acos(float(np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0))))
