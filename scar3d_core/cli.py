@@ -23,6 +23,8 @@ app = typer.Typer(
 )
 render_app = typer.Typer(help="Render Gaussian scenes to images.", no_args_is_help=True)
 app.add_typer(render_app, name="render")
+baseline_app = typer.Typer(help="Build, import and evaluate a site's baseline bundle.", no_args_is_help=True)
+app.add_typer(baseline_app, name="baseline")
 
 
 def _fail(exc: Exception) -> typer.Exit:
@@ -190,6 +192,108 @@ def synth(
             typer.echo(line)
     except Scar3dError as exc:
         raise _fail(exc) from exc
+
+
+class _Bar:
+    """A progress bar on stderr fed with (stage, fraction) callbacks."""
+
+    def __init__(self, label: str) -> None:
+        self.bar = typer.progressbar(length=1000, label=label, file=None)
+        self.done = 0
+        self.bar.__enter__()
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        target = int(1000 * min(max(fraction, 0.0), 1.0))
+        self.bar.label = stage[:48].ljust(48)
+        if target > self.done:
+            self.bar.update(target - self.done)
+            self.done = target
+
+    def close(self) -> None:
+        self.bar.__exit__(None, None, None)
+
+
+@baseline_app.command("build")
+def baseline_build(
+    images: Annotated[
+        Path, typer.Argument(help="Folder of dense photos of the site (PNG/JPEG, one camera).")
+    ],
+    out: Annotated[Path, typer.Option(help="Bundle folder to create.")],
+    site: Annotated[str, typer.Option(help="Site name recorded in the manifest.")] = "site",
+    iterations: Annotated[int, typer.Option(min=1, help="3DGS training iterations.")] = 3000,
+    max_minutes: Annotated[float | None, typer.Option(help="Stop training after this long.")] = None,
+    max_gaussians: Annotated[int, typer.Option(min=1000, help="Cap on the number of Gaussians.")] = 120_000,
+    resolution_scale: Annotated[float, typer.Option(help="Train on images resized by this factor.")] = 1.0,
+    holdout_every: Annotated[
+        int, typer.Option(min=0, help="Hold every n-th view out of training for PSNR.")
+    ] = 0,
+    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+) -> None:
+    """SfM (pycolmap) and 3DGS training on the CPU; writes the site's version-1 bundle."""
+    from dataclasses import replace
+
+    from scar3d_core.pipeline import BaselineConfig, build_baseline
+    from scar3d_core.train import TrainConfig
+
+    train = replace(TrainConfig(), iterations=iterations, max_gaussians=max_gaussians, seed=seed,
+                    resolution_scale=resolution_scale,
+                    max_seconds=None if max_minutes is None else 60 * max_minutes)  # fmt: skip
+    bar = _Bar("baseline")
+    try:
+        bundle, report = build_baseline(images, out, BaselineConfig(train=train, holdout_every=holdout_every),
+                                        site=site, progress=bar)  # fmt: skip
+    except Scar3dError as exc:
+        bar.close()
+        raise _fail(exc) from exc
+    bar.close()
+    typer.echo(
+        f"registered {report['registered']}/{report['images']} images ({report['sfm_attempt']}, "
+        f"{report['sfm_seconds']} s); trained {report['iterations']} iterations "
+        f"in {report['train_seconds']} s; "
+        f"{report['gaussians']} Gaussians"
+    )
+    for name, why in dict(report["unregistered"]).items():  # type: ignore[call-overload]
+        typer.echo(f"  not registered: {name}: {why}")
+    if "holdout" in report:
+        h = report["holdout"]
+        typer.echo(f"held-out views: {h['views']}, PSNR {h['psnr']:.2f} dB, SSIM {h['ssim']:.3f}")  # type: ignore[index]
+    typer.echo(f"wrote {bundle.root}")
+
+
+@baseline_app.command("import")
+def baseline_import(
+    ply: Annotated[Path, typer.Option(help="3DGS PLY trained elsewhere (reference layout).")],
+    colmap: Annotated[Path, typer.Option(help="COLMAP model folder (binary or text) of the same frame.")],
+    images: Annotated[Path, typer.Option(help="Folder the model's image names refer to.")],
+    out: Annotated[Path, typer.Option(help="Bundle folder to create.")],
+    site: Annotated[str, typer.Option(help="Site name recorded in the manifest.")] = "site",
+) -> None:
+    """Make a bundle from a scene trained elsewhere (e.g. gsplat or the reference 3DGS on a GPU)."""
+    from scar3d_core.pipeline import import_baseline
+
+    try:
+        bundle = import_baseline(ply, colmap, images, out, site=site)
+    except Scar3dError as exc:
+        raise _fail(exc) from exc
+    typer.echo(f"imported {len(bundle.model)} Gaussians and {len(bundle.cameras)} cameras into {bundle.root}")
+
+
+@baseline_app.command("eval")
+def baseline_eval(
+    bundle: Annotated[Path, typer.Argument(help="A bundle folder.")],
+    test_images: Annotated[Path, typer.Option(help="Folder of held-out images.")],
+    test_cameras: Annotated[
+        Path, typer.Option(help="cameras.json with their cameras (and the baseline's, to align frames).")
+    ],
+) -> None:
+    """PSNR/SSIM of the bundle's renders on held-out views."""
+    from scar3d_core.pipeline import evaluate_bundle
+
+    try:
+        result = evaluate_bundle(bundle, test_images, test_cameras)
+    except Scar3dError as exc:
+        raise _fail(exc) from exc
+    typer.echo(f"{result['views']} views: PSNR {result['psnr']:.2f} dB, SSIM {result['ssim']:.3f}")
 
 
 if __name__ == "__main__":

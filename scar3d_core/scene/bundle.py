@@ -137,10 +137,11 @@ def write_bundle(
 
 
 def _sfm_files(sfm_dir: Path) -> list[Path]:
+    """The model's files: cameras, images, points3D (and COLMAP 3.12+'s rigs, frames) of one format."""
     for suffix in (".bin", ".txt"):
         files = [sfm_dir / f"{name}{suffix}" for name in SFM_FILES]
         if all(f.is_file() for f in files):
-            return files
+            return files + [f for name in ("rigs", "frames") if (f := sfm_dir / f"{name}{suffix}").is_file()]
     raise BundleError(
         f"{sfm_dir} is not a COLMAP model: expected cameras, images and points3D as .bin or .txt files"
     )

@@ -14,7 +14,9 @@ from scar3d_core.scene.random_scene import surface_scene
 @pytest.fixture()
 def parts(tmp_path: Path):  # type: ignore[no-untyped-def]
     cams = [
-        Camera.from_fov(32, 24, 60.0, look_at(torch.tensor([0.3 * i, -2.0, 1.0]), torch.zeros(3)), f"v{i}.png")
+        Camera.from_fov(
+            32, 24, 60.0, look_at(torch.tensor([0.3 * i, -2.0, 1.0]), torch.zeros(3)), f"v{i}.png"
+        )
         for i in range(3)
     ]
     images = tmp_path / "images"

@@ -1,0 +1,158 @@
+"""The few entry points the service (and the CLI) call: build, import and evaluate a baseline."""
+
+from __future__ import annotations
+
+import json
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from scar3d_core.errors import Scar3dError
+from scar3d_core.eval.metrics import psnr, ssim
+from scar3d_core.render import rasterize
+from scar3d_core.scene.bundle import Bundle, load_bundle, write_bundle
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.imageio import load_image
+from scar3d_core.scene.ply import read_ply
+from scar3d_core.sfm.align import umeyama
+from scar3d_core.sfm.model import read_sfm_model
+from scar3d_core.sfm.reconstruct import SfmConfig, reconstruct
+from scar3d_core.train.baseline import TrainConfig, train_baseline
+
+Progress = Callable[[str, float], None]
+"""progress(stage, fraction done of the whole job)"""
+
+
+@dataclass(frozen=True)
+class BaselineConfig:
+    """Building a baseline: SfM, then 3DGS training."""
+
+    sfm: SfmConfig = field(default_factory=SfmConfig)
+    """Structure from motion."""
+    train: TrainConfig = field(default_factory=TrainConfig)
+    """3DGS optimisation."""
+    holdout_every: int = 0
+    """Keep every n-th registered view out of training, for evaluation (0: train on all)."""
+
+
+def build_baseline(
+    images_dir: str | Path,
+    out: str | Path,
+    config: BaselineConfig | None = None,
+    site: str = "site",
+    progress: Progress | None = None,
+) -> tuple[Bundle, dict[str, object]]:
+    """SfM + training on a folder of dense images; writes version 1 of a site as a bundle.
+
+    Returns the bundle and a report (registration, training, held-out views).
+    """
+    cfg = config or BaselineConfig()
+    report = progress or (lambda stage, fraction: None)
+    images_dir = Path(images_dir)
+    with tempfile.TemporaryDirectory(prefix="scar3d_sfm_") as tmp:
+        sfm = reconstruct(images_dir, tmp, cfg.sfm, lambda s, f: report(f"sfm: {s}", 0.3 * f))
+        model = read_sfm_model(sfm.model_dir)
+        held = [c for i, c in enumerate(model.cameras) if cfg.holdout_every and i % cfg.holdout_every == 0]
+        train_cams = [c for c in model.cameras if c not in held]
+        images = [load_image(images_dir / c.name) for c in train_cams]
+        result = train_baseline(
+            train_cams, images, model.points, model.colors, cfg.train,
+            lambda i, n, loss: report(f"train: iteration {i}/{n} loss {loss:.4f}", 0.3 + 0.7 * i / n),
+        )  # fmt: skip
+        rep: dict[str, object] = {
+            "registered": len(sfm.registered),
+            "images": len(sfm.registered) + len(sfm.unregistered),
+            "unregistered": sfm.unregistered,
+            "sfm_attempt": sfm.attempt,
+            "sfm_seconds": round(sfm.seconds, 1),
+            "train_seconds": round(result.seconds, 1),
+            "iterations": result.iterations,
+            "gaussians": len(result.model),
+            "history": result.history,
+        }
+        if held:
+            rep["holdout"] = evaluate(result.model, held, [load_image(images_dir / c.name) for c in held])
+        bundle = write_bundle(out, result.model, model.cameras, sfm.model_dir, images_dir, site=site,
+                              extra={"build": {k: v for k, v in rep.items() if k != "history"}})  # fmt: skip
+    report("done", 1.0)
+    return bundle, rep
+
+
+def import_baseline(ply: str | Path, colmap_dir: str | Path, images_dir: str | Path, out: str | Path,
+                    site: str = "site") -> Bundle:  # fmt: skip
+    """A bundle from a 3DGS trained elsewhere: its PLY, its COLMAP model (binary or text) and images."""
+    model = read_ply(ply)
+    sfm = read_sfm_model(colmap_dir)
+    if not sfm.cameras:
+        raise Scar3dError(f"{colmap_dir}: the COLMAP model has no registered images")
+    missing = [c.name for c in sfm.cameras if not (Path(images_dir) / c.name).is_file()]
+    if missing:
+        raise Scar3dError(
+            f"{len(missing)} images of the COLMAP model are not in {images_dir} (e.g. {missing[:3]}); "
+            "pass the folder the model's image names are relative to"
+        )
+    with tempfile.TemporaryDirectory(prefix="scar3d_import_") as tmp:
+        # Normalise the model to binary files so every bundle's sfm/ looks the same.
+        sfm.reconstruction.write(tmp)  # type: ignore[attr-defined]
+        return write_bundle(out, model, sfm.cameras, tmp, images_dir, site=site, extra={"imported": True})
+
+
+def evaluate(model, cameras: list[Camera], images: list[torch.Tensor]) -> dict[str, float]:  # type: ignore[no-untyped-def]
+    """Mean PSNR/SSIM of renders against images [H, W, 3]."""
+    ps, ss = [], []
+    with torch.no_grad():
+        for cam, img in zip(cameras, images, strict=True):
+            render = rasterize(model, cam).color.clamp(0, 1)
+            ps.append(psnr(render, img))
+            ss.append(ssim(render, img))
+    return {"views": len(ps), "psnr": float(np.mean(ps)), "ssim": float(np.mean(ss))}
+
+
+def cameras_into_bundle_frame(bundle: Bundle, cameras: dict[str, Camera]) -> dict[str, Camera]:
+    """Map cameras given in another frame (e.g. ground truth) into the bundle's SfM frame.
+
+    The similarity is fitted on the camera centres of the bundle's images that `cameras` also
+    names (by file stem); at least three are needed.
+    """
+    ours = {Path(c.name).stem: c for c in bundle.cameras}
+    common = [n for n in cameras if n in ours]
+    if len(common) < 3:
+        raise Scar3dError(
+            f"only {len(common)} of the given cameras are baseline images; need 3 to align frames "
+            "(include the baseline views' cameras, as a synthetic scene's cameras.json does)"
+        )
+    src = np.array([cameras[n].center.double().numpy() for n in common])
+    dst = np.array([ours[n].center.double().numpy() for n in common])
+    scale, rot, trans = umeyama(src, dst)
+    mapped = {}
+    for name, cam in cameras.items():
+        pose = cam.cam_from_world.double().numpy()
+        new = np.eye(4)
+        new[:3, :3] = pose[:3, :3] @ rot.T
+        new[:3, 3] = scale * pose[:3, 3] - new[:3, :3] @ trans
+        mapped[name] = cam.with_pose(torch.from_numpy(new))
+    return mapped
+
+
+def evaluate_bundle(
+    bundle_dir: str | Path, test_images: str | Path, test_cameras: str | Path
+) -> dict[str, object]:
+    """PSNR/SSIM of a bundle on held-out images whose cameras are in `test_cameras` (any frame)."""
+    bundle = load_bundle(bundle_dir)
+    raw = json.loads(Path(test_cameras).read_text())
+    entries = (
+        raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e) for i, e in enumerate(raw))
+    )
+    cams = {Path(n).stem: Camera.from_dict(e, n) for n, e in entries}
+    files = {p.stem: p for p in Path(test_images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg")}
+    names = sorted(n for n in files if n in cams)
+    if not names:
+        raise Scar3dError(f"none of the images in {test_images} has a camera in {test_cameras}")
+    mapped = cameras_into_bundle_frame(bundle, cams)
+    images = [load_image(files[n]) for n in names]
+    result = evaluate(bundle.model, [mapped[n] for n in names], images)
+    return {**result, "names": names}

@@ -1,0 +1,55 @@
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from scar3d_core.sfm import SfmError, reconstruct
+from scar3d_core.sfm.align import pose_errors, umeyama
+from scar3d_core.sfm.model import read_sfm_model
+from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
+from scar3d_core.synthetic.cameras import CameraConfig
+
+
+def test_umeyama_recovers_a_similarity() -> None:
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(20, 3))
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    rot = q * np.sign(np.linalg.det(q))
+    dst = 2.5 * src @ rot.T + np.array([1.0, -2.0, 0.5])
+    scale, r, t = umeyama(src, dst)
+    assert scale == pytest.approx(2.5) and np.allclose(r, rot) and np.allclose(t, [1.0, -2.0, 0.5])
+
+
+@pytest.mark.slow
+def test_reconstruct_a_generated_walk(tmp_path: Path) -> None:
+    config = replace(
+        ScenarioConfig(layout_seed=1), cameras=CameraConfig(pre_views=30, post_views=1, test_views=0)
+    )
+    scene = load_scene(generate_scenario(tmp_path / "scene", config))
+    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm")
+    assert result.fraction >= 0.95, result.history
+    model = read_sfm_model(result.model_dir)
+    names = [c.name for c in model.cameras]
+    est = np.array([c.cam_from_world.numpy() for c in model.cameras])
+    gt = np.array([scene.cameras[Path(n).stem].cam_from_world.numpy() for n in names])
+    errors = pose_errors(est, gt)
+    assert errors.median_rotation_deg < 0.3
+    assert errors.median_center_error_fraction < 0.01
+    assert len(model.points) > 1000
+
+
+def test_bad_inputs_are_clear_errors(tmp_path: Path) -> None:
+    few = tmp_path / "few"
+    few.mkdir()
+    for i in range(2):
+        Image.fromarray(np.zeros((20, 30, 3), np.uint8)).save(few / f"{i}.png")
+    with pytest.raises(SfmError, match="SfM needs at least 3"):
+        reconstruct(few, tmp_path / "w1")
+    Image.fromarray(np.zeros((40, 30, 3), np.uint8)).save(few / "big.png")
+    with pytest.raises(SfmError, match="different sizes"):
+        reconstruct(few, tmp_path / "w2")
+    (few / "big.png").write_bytes(b"\x89PNG\r\n\x1a\nnot really")
+    with pytest.raises(SfmError, match="not a readable image"):
+        reconstruct(few, tmp_path / "w3")

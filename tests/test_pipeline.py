@@ -1,0 +1,102 @@
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from scar3d_core.cli import app
+from scar3d_core.errors import Scar3dError
+from scar3d_core.pipeline import cameras_into_bundle_frame, import_baseline
+from scar3d_core.render import rasterize
+from scar3d_core.scene import look_at
+from scar3d_core.scene.bundle import load_bundle
+from scar3d_core.scene.colmap import write_colmap_text
+from scar3d_core.scene.imageio import save_image
+from scar3d_core.scene.random_scene import default_camera, surface_scene
+from tests.scene.test_ply import _reference_ply
+
+
+def _external_scene(tmp_path: Path):  # type: ignore[no-untyped-def]
+    """A scene 'trained elsewhere': a reference-layout PLY, a COLMAP text model and images."""
+    ref = default_camera(40, 30)
+    model = surface_scene(800, ref, seed=2).with_sh_degree(1)
+    fields = {"x": model.means[:, 0], "y": model.means[:, 1], "z": model.means[:, 2]}
+    fields |= {n: torch.zeros(len(model)) for n in ("nx", "ny", "nz")}
+    fields |= {f"f_dc_{c}": model.sh[:, 0, c] for c in range(3)}
+    rest = model.sh[:, 1:, :].transpose(1, 2).reshape(len(model), -1)
+    fields |= {f"f_rest_{i}": rest[:, i] for i in range(rest.shape[1])}
+    fields |= {"opacity": model.opacity_logits}
+    fields |= {f"scale_{i}": model.log_scales[:, i] for i in range(3)}
+    fields |= {f"rot_{i}": model.quats[:, i] for i in range(4)}
+    _reference_ply(tmp_path / "point_cloud.ply", {k: v.numpy().astype(np.float32) for k, v in fields.items()})
+    eyes = [[-0.8, -0.6, 1.5], [-0.6, -0.7, 1.4], [-0.7, -0.4, 1.7]]  # not collinear: frames can be aligned
+    cams = [replace(ref, name=f"img{i}.png", cam_from_world=look_at(torch.tensor(e), torch.tensor([2.0, 1.6, 0.9])))
+            for i, e in enumerate(eyes)]  # fmt: skip
+    (tmp_path / "images").mkdir()
+    for cam in cams:
+        save_image(tmp_path / "images" / cam.name, torch.rand(30, 40, 3))
+    write_colmap_text(tmp_path / "sparse", cams)
+    return model, cams
+
+
+def test_import_renders_like_the_original(tmp_path: Path) -> None:
+    model, cams = _external_scene(tmp_path)
+    bundle = import_baseline(
+        tmp_path / "point_cloud.ply", tmp_path / "sparse", tmp_path / "images", tmp_path / "b"
+    )
+    again = load_bundle(bundle.root, verify_hashes=True)
+    assert sorted(p.name for p in (again.root / "sfm").iterdir())[:3] == [
+        "cameras.bin",
+        "frames.bin",
+        "images.bin",
+    ]
+    for cam in cams:
+        with torch.no_grad():
+            expected = rasterize(model, cam).color
+            got = rasterize(again.model, again.camera(cam.name)).color
+        assert (got - expected).abs().max() < 1e-5
+
+
+def test_import_errors(tmp_path: Path) -> None:
+    _external_scene(tmp_path)
+    (tmp_path / "images" / "img1.png").unlink()
+    with pytest.raises(Scar3dError, match="images of the COLMAP model are not in"):
+        import_baseline(
+            tmp_path / "point_cloud.ply", tmp_path / "sparse", tmp_path / "images", tmp_path / "b"
+        )
+    with pytest.raises(Scar3dError, match="not a readable COLMAP model"):
+        import_baseline(
+            tmp_path / "point_cloud.ply", tmp_path / "images", tmp_path / "images", tmp_path / "b"
+        )
+    result = CliRunner().invoke(app, ["baseline", "import", "--ply", str(tmp_path / "sparse" / "cameras.txt"),
+                                      "--colmap", str(tmp_path / "sparse"), "--images", str(tmp_path / "images"),
+                                      "--out", str(tmp_path / "c")])  # fmt: skip
+    assert result.exit_code == 2 and "not a PLY file" in result.output
+
+
+def test_cameras_map_into_the_bundle_frame(tmp_path: Path) -> None:
+    model, cams = _external_scene(tmp_path)
+    bundle = import_baseline(
+        tmp_path / "point_cloud.ply", tmp_path / "sparse", tmp_path / "images", tmp_path / "b"
+    )
+    # The same cameras expressed in another frame: x' = 2 R x + t.
+    rot = torch.tensor([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]], dtype=torch.float64)
+    t = torch.tensor([1.0, 2.0, 3.0], dtype=torch.float64)
+    other = {}
+    for cam in cams:
+        pose = cam.cam_from_world.clone()
+        new = torch.eye(4, dtype=torch.float64)
+        new[:3, :3] = pose[:3, :3] @ rot.T
+        new[:3, 3] = 2.0 * pose[:3, 3] - new[:3, :3] @ t
+        other[Path(cam.name).stem] = cam.with_pose(new)
+    mapped = cameras_into_bundle_frame(bundle, other)
+    for cam in cams:
+        assert torch.allclose(mapped[Path(cam.name).stem].cam_from_world, cam.cam_from_world, atol=1e-9)
+    (tmp_path / "gt.json").write_text(json.dumps({n: c.to_dict() for n, c in other.items()}))
+    result = CliRunner().invoke(app, ["baseline", "eval", str(bundle.root), "--test-images", str(tmp_path / "images"),
+                                      "--test-cameras", str(tmp_path / "gt.json")])  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "3 views: PSNR" in result.output

@@ -1,0 +1,54 @@
+from dataclasses import replace
+
+import torch
+
+from scar3d_core.eval import psnr, ssim
+from scar3d_core.render import rasterize
+from scar3d_core.scene import Camera, look_at
+from scar3d_core.scene.random_scene import default_camera, surface_scene
+from scar3d_core.train import TrainConfig, train_baseline
+
+SMALL = TrainConfig(iterations=120, densify_from=40, densify_until=100, densify_every=20, opacity_reset_every=0,
+                    sh_degree=1, sh_degree_every=60, max_gaussians=4000)  # fmt: skip
+
+
+def _views() -> tuple[list[Camera], list[torch.Tensor], torch.Tensor, torch.Tensor]:
+    ref = default_camera(48, 36)
+    truth = surface_scene(3000, ref, seed=3)
+    eye = ref.center
+    cams = []
+    for dx in (-0.15, 0.0, 0.15):
+        pose = look_at(
+            eye + torch.tensor([dx, 0.0, 0.05 * dx], dtype=torch.float64), torch.tensor([2.0, 1.6, 0.9])
+        )
+        cams.append(Camera(48, 36, ref.fx, ref.fy, ref.cx, ref.cy, pose, f"v{dx}"))
+    with torch.no_grad():
+        images = [rasterize(truth, c).color.clamp(0, 1) for c in cams]
+    # SfM-like initialisation: a noisy subset of the true centres with their colours.
+    gen = torch.Generator().manual_seed(0)
+    pts = truth.means[::6].double() + 0.01 * torch.randn(
+        len(truth.means[::6]), 3, generator=gen, dtype=torch.float64
+    )
+    cols = (truth.sh[::6, 0] * 0.28209479177387814 + 0.5).clamp(0, 1)
+    return cams, images, pts, cols
+
+
+def test_training_fits_the_views_and_is_deterministic() -> None:
+    cams, images, pts, cols = _views()
+    start = replace(SMALL, iterations=1)
+    before = train_baseline(cams, images, pts, cols, start)
+    after = train_baseline(cams, images, pts, cols, SMALL)
+    again = train_baseline(cams, images, pts, cols, SMALL)
+    with torch.no_grad():
+        p0 = sum(psnr(rasterize(before.model, c).color.clamp(0, 1), im) for c, im in zip(cams, images)) / 3
+        p1 = sum(psnr(rasterize(after.model, c).color.clamp(0, 1), im) for c, im in zip(cams, images)) / 3
+    assert p1 > p0 + 3.0, (p0, p1)
+    assert after.history[-1]["loss"] < after.history[0]["loss"]
+    assert torch.equal(after.model.means, again.model.means)
+    assert len(after.model) != len(pts)  # densification and pruning ran
+
+
+def test_ssim_of_identical_images_is_one() -> None:
+    img = torch.rand(20, 24, 3)
+    assert ssim(img, img) == 1.0 or abs(ssim(img, img) - 1.0) < 1e-6
+    assert ssim(img, torch.rand(20, 24, 3)) < 0.5
