@@ -33,7 +33,8 @@ def _external_scene(tmp_path: Path):  # type: ignore[no-untyped-def]
     fields |= {f"rot_{i}": model.quats[:, i] for i in range(4)}
     _reference_ply(tmp_path / "point_cloud.ply", {k: v.numpy().astype(np.float32) for k, v in fields.items()})
     eyes = [[-0.8, -0.6, 1.5], [-0.6, -0.7, 1.4], [-0.7, -0.4, 1.7]]  # not collinear: frames can be aligned
-    cams = [replace(ref, name=f"img{i}.png", cam_from_world=look_at(torch.tensor(e), torch.tensor([2.0, 1.6, 0.9])))
+    target = torch.tensor([2.0, 1.6, 0.9])
+    cams = [replace(ref, name=f"img{i}.png", cam_from_world=look_at(torch.tensor(e), target))
             for i, e in enumerate(eyes)]  # fmt: skip
     (tmp_path / "images").mkdir()
     for cam in cams:
@@ -71,9 +72,9 @@ def test_import_errors(tmp_path: Path) -> None:
         import_baseline(
             tmp_path / "point_cloud.ply", tmp_path / "images", tmp_path / "images", tmp_path / "b"
         )
-    result = CliRunner().invoke(app, ["baseline", "import", "--ply", str(tmp_path / "sparse" / "cameras.txt"),
-                                      "--colmap", str(tmp_path / "sparse"), "--images", str(tmp_path / "images"),
-                                      "--out", str(tmp_path / "c")])  # fmt: skip
+    args = ["baseline", "import", "--ply", str(tmp_path / "sparse" / "cameras.txt"), "--colmap",
+            str(tmp_path / "sparse"), "--images", str(tmp_path / "images"), "--out", str(tmp_path / "c")]  # fmt: skip
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 2 and "not a PLY file" in result.output
 
 
@@ -96,7 +97,8 @@ def test_cameras_map_into_the_bundle_frame(tmp_path: Path) -> None:
     for cam in cams:
         assert torch.allclose(mapped[Path(cam.name).stem].cam_from_world, cam.cam_from_world, atol=1e-9)
     (tmp_path / "gt.json").write_text(json.dumps({n: c.to_dict() for n, c in other.items()}))
-    result = CliRunner().invoke(app, ["baseline", "eval", str(bundle.root), "--test-images", str(tmp_path / "images"),
-                                      "--test-cameras", str(tmp_path / "gt.json")])  # fmt: skip
+    args = ["baseline", "eval", str(bundle.root), "--test-images", str(tmp_path / "images"),
+            "--test-cameras", str(tmp_path / "gt.json")]  # fmt: skip
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "3 views: PSNR" in result.output

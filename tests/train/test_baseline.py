@@ -8,8 +8,8 @@ from scar3d_core.scene import Camera, look_at
 from scar3d_core.scene.random_scene import default_camera, surface_scene
 from scar3d_core.train import TrainConfig, train_baseline
 
-SMALL = TrainConfig(iterations=120, densify_from=40, densify_until=100, densify_every=20, opacity_reset_every=0,
-                    sh_degree=1, sh_degree_every=60, max_gaussians=4000)  # fmt: skip
+SMALL = TrainConfig(iterations=120, densify_from=40, densify_until=100, densify_every=20,
+                    opacity_reset_every=0, sh_degree=1, sh_degree_every=60, max_gaussians=4000)  # fmt: skip
 
 
 def _views() -> tuple[list[Camera], list[torch.Tensor], torch.Tensor, torch.Tensor]:
@@ -40,8 +40,20 @@ def test_training_fits_the_views_and_is_deterministic() -> None:
     after = train_baseline(cams, images, pts, cols, SMALL)
     again = train_baseline(cams, images, pts, cols, SMALL)
     with torch.no_grad():
-        p0 = sum(psnr(rasterize(before.model, c).color.clamp(0, 1), im) for c, im in zip(cams, images)) / 3
-        p1 = sum(psnr(rasterize(after.model, c).color.clamp(0, 1), im) for c, im in zip(cams, images)) / 3
+        p0 = (
+            sum(
+                psnr(rasterize(before.model, c).color.clamp(0, 1), im)
+                for c, im in zip(cams, images, strict=True)
+            )
+            / 3
+        )
+        p1 = (
+            sum(
+                psnr(rasterize(after.model, c).color.clamp(0, 1), im)
+                for c, im in zip(cams, images, strict=True)
+            )
+            / 3
+        )
     assert p1 > p0 + 3.0, (p0, p1)
     assert after.history[-1]["loss"] < after.history[0]["loss"]
     assert torch.equal(after.model.means, again.model.means)
