@@ -72,8 +72,9 @@ def test_import_errors(tmp_path: Path) -> None:
         import_baseline(
             tmp_path / "point_cloud.ply", tmp_path / "images", tmp_path / "images", tmp_path / "b"
         )
-    args = ["baseline", "import", "--ply", str(tmp_path / "sparse" / "cameras.txt"), "--colmap",
-            str(tmp_path / "sparse"), "--images", str(tmp_path / "images"), "--out", str(tmp_path / "c")]  # fmt: skip
+    args = ["baseline", "import", "--ply", str(tmp_path / "sparse" / "cameras.txt"),
+            "--colmap", str(tmp_path / "sparse"), "--images", str(tmp_path / "images"),
+            "--out", str(tmp_path / "c")]  # fmt: skip
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2 and "not a PLY file" in result.output
 
