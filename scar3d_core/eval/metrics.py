@@ -22,21 +22,24 @@ def psnr(image: Tensor, reference: Tensor, mask: Tensor | None = None) -> float:
 
 
 def _window(dtype: torch.dtype, device: torch.device) -> Tensor:
+    """The 1D Gaussian [11]; the 2D window is its outer product, applied as two 1D passes."""
     x = torch.arange(SSIM_WINDOW, dtype=dtype, device=device) - SSIM_WINDOW // 2
     g = torch.exp(-(x**2) / (2 * SSIM_SIGMA**2))
-    g = g / g.sum()
-    return (g[:, None] * g[None, :]).expand(3, 1, SSIM_WINDOW, SSIM_WINDOW).contiguous()
+    return g / g.sum()
 
 
 def ssim_map(image: Tensor, reference: Tensor) -> Tensor:
     """Per-pixel SSIM [H, W] of images [H, W, 3] (differentiable; zero padding at the border, as 3DGS)."""
     x = image.permute(2, 0, 1)[None]
     y = reference.permute(2, 0, 1)[None]
-    w = _window(image.dtype, image.device)
+    g = _window(image.dtype, image.device)
+    w_x = g.reshape(1, 1, 1, -1).expand(3, 1, 1, SSIM_WINDOW).contiguous()
+    w_y = g.reshape(1, 1, -1, 1).expand(3, 1, SSIM_WINDOW, 1).contiguous()
     pad = SSIM_WINDOW // 2
 
     def blur(t: Tensor) -> Tensor:
-        return F.conv2d(t, w, padding=pad, groups=3)
+        t = F.conv2d(t, w_x, padding=(0, pad), groups=3)
+        return F.conv2d(t, w_y, padding=(pad, 0), groups=3)
 
     mu_x, mu_y = blur(x), blur(y)
     sxx = blur(x * x) - mu_x**2

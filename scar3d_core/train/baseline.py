@@ -252,8 +252,14 @@ def train_baseline(
     colors: Tensor,  # [P, 3] their colours in [0, 1]
     config: TrainConfig | None = None,
     progress: Progress | None = None,
+    snapshot: Callable[[int, GaussianModel], None] | None = None,
+    snapshot_every: int = 0,
 ) -> TrainResult:
-    """Optimise a 3DGS from SfM points to fit the images. Deterministic for a given seed."""
+    """Optimise a 3DGS from SfM points to fit the images. Deterministic for a given seed.
+
+    `snapshot(iteration, model)` is called every `snapshot_every` iterations (e.g. to evaluate);
+    its time is not counted in the training time or the `max_seconds` budget.
+    """
     cfg = config or TrainConfig()
     if len(cameras) != len(images) or not cameras:
         raise ValueError("train_baseline needs one image per camera and at least one camera")
@@ -276,6 +282,7 @@ def train_baseline(
     raster = RasterConfig()
     history: list[dict[str, float]] = []
     start = time.perf_counter()
+    paused = 0.0  # time spent in snapshot callbacks
     order = np.random.default_rng(cfg.seed)
     queue: list[int] = []
     step = 0
@@ -309,12 +316,16 @@ def train_baseline(
                 trainer.densify(gen)
             if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:
                 trainer.reset_opacity()
+        if snapshot is not None and snapshot_every and step % snapshot_every == 0:
+            t0 = time.perf_counter()
+            snapshot(step, trainer.model().detach())
+            paused += time.perf_counter() - t0
         if step % 50 == 0 or step == cfg.iterations:
-            elapsed = time.perf_counter() - start
+            elapsed = time.perf_counter() - start - paused
             history.append({"iteration": step, "seconds": elapsed, "loss": float(loss.detach()),
                             "gaussians": float(len(trainer.params["means"]))})  # fmt: skip
             if progress:
                 progress(step, cfg.iterations, float(loss.detach()))
             if cfg.max_seconds is not None and elapsed > cfg.max_seconds:
                 break
-    return TrainResult(trainer.model().detach(), step, time.perf_counter() - start, history)
+    return TrainResult(trainer.model().detach(), step, time.perf_counter() - start - paused, history)

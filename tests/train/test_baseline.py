@@ -64,3 +64,27 @@ def test_ssim_of_identical_images_is_one() -> None:
     img = torch.rand(20, 24, 3)
     assert ssim(img, img) == 1.0 or abs(ssim(img, img) - 1.0) < 1e-6
     assert ssim(img, torch.rand(20, 24, 3)) < 0.5
+
+
+def test_ssim_matches_a_direct_2d_window() -> None:
+    import torch.nn.functional as F
+
+    from scar3d_core.eval.metrics import ssim_map
+
+    gen = torch.Generator().manual_seed(0)
+    a, b = (
+        torch.rand(17, 23, 3, generator=gen, dtype=torch.float64),
+        torch.rand(17, 23, 3, generator=gen, dtype=torch.float64),
+    )
+    x = torch.arange(11, dtype=torch.float64) - 5
+    g = torch.exp(-(x**2) / 4.5)
+    w = (g[:, None] * g[None, :]) / g.sum() ** 2
+    w = w.expand(3, 1, 11, 11)
+
+    def blur(t: torch.Tensor) -> torch.Tensor:
+        return F.conv2d(t.permute(2, 0, 1)[None], w, padding=5, groups=3)
+
+    mx, my = blur(a), blur(b)
+    sxx, syy, sxy = blur(a * a) - mx**2, blur(b * b) - my**2, blur(a * b) - mx * my
+    ref = ((2 * mx * my + 1e-4) * (2 * sxy + 9e-4)) / ((mx**2 + my**2 + 1e-4) * (sxx + syy + 9e-4))
+    assert torch.allclose(ssim_map(a, b), ref[0].mean(0), atol=1e-12)
