@@ -118,7 +118,8 @@ def main() -> None:
         "",
         f"`benchmarks/bench_baseline.py`, {time.strftime('%Y-%m-%d')}, on {machine()}. Default `SfmConfig` "
         f"and `TrainConfig` (one configuration for every scene), training capped at {args.minutes:g} min; "
-        f"every {HOLDOUT_EVERY}th registered view held out for PSNR/SSIM; pose errors after similarity alignment "
+        f"every {HOLDOUT_EVERY}th registered view held out for PSNR/SSIM; pose errors after similarity "
+        "alignment "
         "to the ground-truth cameras (centre error as a fraction of the camera path's extent).",
         "",
         "| scene | registered | SfM s | median rot. err. | median centre err. | train s | iterations "
