@@ -103,3 +103,29 @@ def test_cameras_map_into_the_bundle_frame(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "3 views: PSNR" in result.output
+
+
+@pytest.mark.slow
+def test_cli_baseline_build_then_eval(tmp_path: Path) -> None:
+    from scar3d_core.synthetic import ScenarioConfig, generate_scenario
+    from scar3d_core.synthetic.cameras import CameraConfig
+
+    config = replace(
+        ScenarioConfig(layout_seed=2), cameras=CameraConfig(pre_views=24, post_views=1, test_views=0)
+    )
+    scene = generate_scenario(tmp_path / "scene", config)
+    out = tmp_path / "bundle"
+    args = ["baseline", "build", str(scene / "pre" / "images"), "--out", str(out), "--iterations", "60",
+            "--holdout-every", "6", "--site", "room2"]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "registered" in result.output and "held-out views" in result.output
+    bundle = load_bundle(out, verify_hashes=True)
+    assert bundle.manifest["site"] == "room2" and bundle.manifest["build"]["registered"] >= 22
+    assert (out / "sfm" / "points3D.bin").exists() and len(bundle.cameras) >= 22
+    args = ["baseline", "eval", str(out), "--test-images", str(scene / "pre" / "images"),
+            "--test-cameras", str(scene / "cameras.json")]  # fmt: skip
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    psnr_db = float(result.output.split("PSNR ")[1].split(" dB")[0])
+    assert psnr_db > 15.0  # 60 iterations: a rough fit, but a fit in the right frame
