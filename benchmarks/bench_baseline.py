@@ -57,7 +57,7 @@ def run(name: str, work: Path, minutes: float) -> dict[str, object]:
     ref = np.array([gt[Path(c.name).stem].cam_from_world.numpy() for c in model.cameras])
     errors = pose_errors(est, ref)
     held = model.cameras[::HOLDOUT_EVERY]
-    train_cams = [c for c in model.cameras if c not in held]
+    train_cams = [c for i, c in enumerate(model.cameras) if i % HOLDOUT_EVERY]
     held_images = [load_image(images_dir / c.name) for c in held]
     curve: list[tuple[float, int, float]] = []
 

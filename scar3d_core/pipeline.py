@@ -56,8 +56,9 @@ def build_baseline(
     with tempfile.TemporaryDirectory(prefix="scar3d_sfm_") as tmp:
         sfm = reconstruct(images_dir, tmp, cfg.sfm, lambda s, f: report(f"sfm: {s}", 0.3 * f))
         model = read_sfm_model(sfm.model_dir)
-        held = [c for i, c in enumerate(model.cameras) if cfg.holdout_every and i % cfg.holdout_every == 0]
-        train_cams = [c for c in model.cameras if c not in held]
+        every = cfg.holdout_every
+        held = [c for i, c in enumerate(model.cameras) if every and i % every == 0]
+        train_cams = [c for i, c in enumerate(model.cameras) if not (every and i % every == 0)]
         images = [load_image(images_dir / c.name) for c in train_cams]
         result = train_baseline(
             train_cams, images, model.points, model.colors, cfg.train,

@@ -59,11 +59,12 @@ class _Composite(torch.autograd.Function):
     ) -> tuple[Tensor, Tensor, Tensor]:
         dtype = features.dtype
         arrays = tuple(_np(t.to(dtype)) for t in (means2d, conics, opacities, features, bins.extents))
-        acc, trans, n_contrib, touched = kernels.forward(  # type: ignore[call-arg]
+        no_masks = np.zeros((0, height, width), dtype=arrays[0].dtype)
+        acc, trans, n_contrib, n_pixels, _, _ = kernels.forward(  # type: ignore[call-arg]
             *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
-            config.alpha_min, config.alpha_max, config.transmittance_min,
+            config.alpha_min, config.alpha_max, config.transmittance_min, no_masks,
         )  # fmt: skip
-        visible = kernels.reduce_any(bins.entries, touched, means2d.shape[0])
+        visible = kernels.reduce_rows(bins.entries, n_pixels[:, None], means2d.shape[0])[:, 0] > 0
         ctx.arrays, ctx.bins, ctx.size, ctx.config = arrays, bins, (width, height), config
         ctx.trans, ctx.n_contrib = trans, n_contrib
         visible_t = torch.from_numpy(visible)
@@ -99,38 +100,41 @@ def composite(
     width: int,
     height: int,
     config: RasterConfig,
-) -> tuple[Tensor, Tensor, Tensor, TileBins]:
+) -> tuple[Tensor, Tensor, Tensor]:
     """Differentiable front-to-back compositing on the CPU.
 
-    Returns acc [H, W, C], transmittance [H, W], visible [N] bool, and the tile bins.
+    Returns acc [H, W, C], transmittance [H, W] and visible [N] bool.
     """
     bins = bin_projection(proj, width, height)
-    acc, trans, visible = _Composite.apply(
-        proj.means2d, proj.conics, opacities, features, bins, width, height, config
-    )
-    return acc, trans, visible, bins
+    return _Composite.apply(proj.means2d, proj.conics, opacities, features, bins, width, height, config)
 
 
-def trace_bins(
+def composite_traced(
     proj: Projection,
     opacities: Tensor,  # [N]
-    bins: TileBins,
+    features: Tensor,  # [N, C]
     masks: Tensor,  # [K, H, W] float
     width: int,
     height: int,
     config: RasterConfig,
-) -> tuple[Tensor, Tensor, Tensor]:
-    """Per-Gaussian mask weights [N, K], contributing pixels [N] and pixels in each mask [N, K]."""
-    means2d = _np(proj.means2d)
-    dtype = means2d.dtype
-    weights, n_pixels, n_in = kernels.trace(
-        means2d, _np(proj.conics).astype(dtype), _np(opacities).astype(dtype),
-        _np(bins.extents).astype(dtype), bins.tile_starts,
-        bins.entries, width, height, bins.tiles_x, config.alpha_min, config.alpha_max,
-        config.transmittance_min, _np(masks).astype(dtype),
+) -> dict[str, Tensor]:
+    """Forward-only compositing that also traces per-Gaussian weights inside masks (one pass).
+
+    Returns acc [H, W, C], trans [H, W], weights [N, K] (sum of alpha * T * mask), n_pixels [N]
+    and n_in_mask [N, K].
+    """
+    bins = bin_projection(proj, width, height)
+    dtype = features.dtype
+    arrays = tuple(_np(t.to(dtype)) for t in (proj.means2d, proj.conics, opacities, features, bins.extents))
+    acc, trans, _, n_pixels, weights, n_in = kernels.forward(  # type: ignore[call-arg]
+        *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
+        config.alpha_min, config.alpha_max, config.transmittance_min, _np(masks.to(dtype)),
     )  # fmt: skip
-    n = means2d.shape[0]
-    w = kernels.reduce_rows(bins.entries, weights, n)
-    n_pix = kernels.reduce_rows(bins.entries, n_pixels[:, None], n)[:, 0]
-    n_mask = kernels.reduce_rows(bins.entries, n_in, n)
-    return torch.from_numpy(w), torch.from_numpy(n_pix), torch.from_numpy(n_mask)
+    n = proj.means2d.shape[0]
+    return {
+        "acc": torch.from_numpy(acc),
+        "trans": torch.from_numpy(trans),
+        "weights": torch.from_numpy(kernels.reduce_rows(bins.entries, weights, n)),
+        "n_pixels": torch.from_numpy(kernels.reduce_rows(bins.entries, n_pixels[:, None], n)[:, 0]),
+        "n_in_mask": torch.from_numpy(kernels.reduce_rows(bins.entries, n_in, n)),
+    }

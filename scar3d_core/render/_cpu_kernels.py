@@ -94,24 +94,28 @@ def _splat_box(u, v, ex, ey, x0, y0, width, height):
 @nb.njit(parallel=True, cache=True)
 def forward(
     means2d, conics, opac, feats, extents, tile_starts, entries, width, height, tiles_x,
-    alpha_min, alpha_max, t_min,
+    alpha_min, alpha_max, t_min, masks,
 ):  # fmt: skip
-    """Composite features front to back.
+    """Composite features front to back, and trace the blending weights inside masks.
 
     Each tile walks its Gaussians front to back and visits only the pixels of each splat's
     box, keeping per-pixel transmittance; a pixel is finished at the first splat that would
     bring its transmittance below t_min, and the tile stops when all its pixels are.
 
-    Returns acc [H, W, C] (sum of w * feature), trans [H, W] (final transmittance),
-    n_contrib [H, W] (index within the tile list after the last splat used) and
-    touched [M] (the entry contributed to at least one pixel).
+    masks: [K, H, W] float (K may be 0). Returns acc [H, W, C] (sum of w * feature), trans
+    [H, W] (final transmittance), n_contrib [H, W] (index within the tile list after the last
+    splat used), and per tile entry: n_pixels [M] (pixels it contributes to), weights [M, K]
+    (sum of w * mask_k) and n_in_mask [M, K] (contributing pixels with mask_k > 0.5).
     """
     n_ch = feats.shape[1]
+    n_masks = masks.shape[0]
     dtype = feats.dtype
     acc = np.zeros((height, width, n_ch), dtype)
     trans = np.ones((height, width), dtype)
     n_contrib = np.zeros((height, width), np.int32)
-    touched = np.zeros(entries.shape[0], np.bool_)
+    n_pixels = np.zeros(entries.shape[0], np.int64)
+    weights = np.zeros((entries.shape[0], n_masks), np.float64)
+    n_in = np.zeros((entries.shape[0], n_masks), np.int64)
     n_tiles = tile_starts.shape[0] - 1
     for t in nb.prange(n_tiles):
         s = tile_starts[t]
@@ -135,7 +139,6 @@ def forward(
             cc = conics[g, 2]
             o = opac[g]
             bx0, bx1, by0, by1 = _splat_box(u, v, extents[g, 0], extents[g, 1], x0, y0, width, height)
-            hit = False
             for y in range(by0, by1 + 1):
                 dy = v - (y + 0.5)
                 for x in range(bx0, bx1 + 1):
@@ -158,10 +161,14 @@ def forward(
                     w = alpha * tr[p]
                     for ch in range(n_ch):
                         acc_t[p, ch] += w * feats[g, ch]
+                    n_pixels[s + j] += 1
+                    for k in range(n_masks):
+                        mk = masks[k, y, x]
+                        weights[s + j, k] += w * mk
+                        if mk > 0.5:
+                            n_in[s + j, k] += 1
                     tr[p] = next_tr
                     last[p] = j + 1
-                    hit = True
-            touched[s + j] = hit
             if n_done == n_pix:
                 break
         for y in range(y0, min(y0 + _TILE, height)):
@@ -171,7 +178,7 @@ def forward(
                 n_contrib[y, x] = last[p]
                 for ch in range(n_ch):
                     acc[y, x, ch] = acc_t[p, ch]
-    return acc, trans, n_contrib, touched
+    return acc, trans, n_contrib, n_pixels, weights, n_in
 
 
 @nb.njit(parallel=True, cache=True)
@@ -269,73 +276,6 @@ def backward(
     return out
 
 
-@nb.njit(parallel=True, cache=True)
-def trace(
-    means2d, conics, opac, extents, tile_starts, entries, width, height, tiles_x,
-    alpha_min, alpha_max, t_min, masks,
-):  # fmt: skip
-    """Forward-only compositing that accumulates, per tile entry, the blending weights in masks.
-
-    masks: [K, H, W] float. Returns weights [M, K] (sum of alpha * T * mask_k),
-    n_pixels [M] (pixels the splat contributes to) and n_in_mask [M, K] (those with mask_k > 0.5).
-    """
-    n_masks = masks.shape[0]
-    weights = np.zeros((entries.shape[0], n_masks), np.float64)
-    n_pixels = np.zeros(entries.shape[0], np.int64)
-    n_in = np.zeros((entries.shape[0], n_masks), np.int64)
-    n_tiles = tile_starts.shape[0] - 1
-    for t in nb.prange(n_tiles):
-        s = tile_starts[t]
-        e = tile_starts[t + 1]
-        if s == e:
-            continue
-        y0 = (t // tiles_x) * _TILE
-        x0 = (t % tiles_x) * _TILE
-        n_pix = (min(x0 + _TILE, width) - x0) * (min(y0 + _TILE, height) - y0)
-        tr = np.ones(_TILE * _TILE, np.float64)
-        done = np.zeros(_TILE * _TILE, np.bool_)
-        n_done = 0
-        for j in range(e - s):
-            g = entries[s + j]
-            u = means2d[g, 0]
-            v = means2d[g, 1]
-            ca = conics[g, 0]
-            cb = conics[g, 1]
-            cc = conics[g, 2]
-            o = opac[g]
-            bx0, bx1, by0, by1 = _splat_box(u, v, extents[g, 0], extents[g, 1], x0, y0, width, height)
-            for y in range(by0, by1 + 1):
-                dy = v - (y + 0.5)
-                for x in range(bx0, bx1 + 1):
-                    p = (y - y0) * _TILE + (x - x0)
-                    if done[p]:
-                        continue
-                    dx = u - (x + 0.5)
-                    power = -0.5 * (ca * dx * dx + cc * dy * dy) - cb * dx * dy
-                    if power > 0.0:
-                        continue
-                    alpha = o * math.exp(power)
-                    if alpha < alpha_min:
-                        continue
-                    alpha = min(alpha, alpha_max)
-                    next_tr = tr[p] * (1.0 - alpha)
-                    if next_tr < t_min:
-                        done[p] = True
-                        n_done += 1
-                        continue
-                    w = alpha * tr[p]
-                    n_pixels[s + j] += 1
-                    for k in range(n_masks):
-                        mk = masks[k, y, x]
-                        weights[s + j, k] += w * mk
-                        if mk > 0.5:
-                            n_in[s + j, k] += 1
-                    tr[p] = next_tr
-            if n_done == n_pix:
-                break
-    return weights, n_pixels, n_in
-
-
 @nb.njit(cache=True)
 def reduce_rows(entries, rows, n):
     """Sum per-entry rows [M, K] into per-Gaussian rows [n, K]."""
@@ -344,14 +284,4 @@ def reduce_rows(entries, rows, n):
         g = entries[j]
         for k in range(rows.shape[1]):
             out[g, k] += rows[j, k]
-    return out
-
-
-@nb.njit(cache=True)
-def reduce_any(entries, flags, n):
-    """Per-Gaussian OR of per-entry flags [M] -> [n]."""
-    out = np.zeros(n, np.bool_)
-    for j in range(entries.shape[0]):
-        if flags[j]:
-            out[entries[j]] = True
     return out

@@ -86,7 +86,7 @@ def rasterize(
     center = camera.center.to(dtype)
     rgb = sh_to_rgb(model.sh, model.means, center)
     features = torch.cat([rgb, proj.depths[:, None]], dim=1)
-    acc, trans, visible, _ = _cpu.composite(proj, opacities, features, camera.width, camera.height, config)
+    acc, trans, visible = _cpu.composite(proj, opacities, features, camera.width, camera.height, config)
     return _finish(acc, trans, visible, proj.radii, proj.means2d, bg, config)
 
 
@@ -130,11 +130,10 @@ def trace(
     proj = project_gaussians(model.means, model.quats, model.log_scales, opacities, camera, config)
     rgb = sh_to_rgb(model.sh, model.means, camera.center.to(model.dtype))
     features = torch.cat([rgb, proj.depths[:, None]], dim=1)
-    acc, trans, visible, bins = _cpu.composite(proj, opacities, features, camera.width, camera.height, config)
-    render = _finish(acc, trans, visible, proj.radii, proj.means2d, torch.zeros(3, dtype=model.dtype), config)
-    weights, n_pixels, n_in = _cpu.trace_bins(
-        proj, opacities, bins, masks, camera.width, camera.height, config
-    )
+    out = _cpu.composite_traced(proj, opacities, features, masks, camera.width, camera.height, config)
+    weights, n_pixels, n_in = out["weights"], out["n_pixels"], out["n_in_mask"]
+    black = torch.zeros(3, dtype=model.dtype)
+    render = _finish(out["acc"], out["trans"], n_pixels > 0, proj.radii, proj.means2d, black, config)
 
     px = torch.floor(proj.means2d).to(torch.int64)
     on_image = (
@@ -150,4 +149,6 @@ def trace(
     center_depth = torch.where(on_image, center_depth, torch.full_like(center_depth, float("nan")))
     if single:
         weights, n_in = weights[:, 0], n_in[:, 0]
-    return TraceOutput(weights, n_pixels, n_in, visible, proj.depths, center_pixel, center_depth, render)
+    return TraceOutput(
+        weights, n_pixels, n_in, render.visible, proj.depths, center_pixel, center_depth, render
+    )

@@ -12,7 +12,7 @@ from torch import Tensor
 from scar3d_core.errors import CameraError
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # compared by identity: poses are tensors
 class Camera:
     """A pinhole camera.
 
