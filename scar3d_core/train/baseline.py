@@ -305,6 +305,10 @@ def train_baseline(
         loss.backward()
         trainer.sh_grad_scale()
         trainer.opt.step()
+        if snapshot is not None and snapshot_every and step % snapshot_every == 0:
+            t0 = time.perf_counter()  # before densification/opacity reset: the model as trained so far
+            snapshot(step, trainer.model().detach())
+            paused += time.perf_counter() - t0
         with torch.no_grad():
             if step <= cfg.densify_until and out.means2d.grad is not None:
                 # Pixel gradients to NDC gradients (x 0.5 W, 0.5 H), the reference threshold's unit.
@@ -316,16 +320,13 @@ def train_baseline(
                 trainer.densify(gen)
             if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:
                 trainer.reset_opacity()
-        if snapshot is not None and snapshot_every and step % snapshot_every == 0:
-            t0 = time.perf_counter()
-            snapshot(step, trainer.model().detach())
-            paused += time.perf_counter() - t0
-        if step % 50 == 0 or step == cfg.iterations:
-            elapsed = time.perf_counter() - start - paused
+        elapsed = time.perf_counter() - start - paused
+        out_of_time = cfg.max_seconds is not None and elapsed > cfg.max_seconds
+        if step % 50 == 0 or step == cfg.iterations or out_of_time:
             history.append({"iteration": step, "seconds": elapsed, "loss": float(loss.detach()),
                             "gaussians": float(len(trainer.params["means"]))})  # fmt: skip
             if progress:
                 progress(step, cfg.iterations, float(loss.detach()))
-            if cfg.max_seconds is not None and elapsed > cfg.max_seconds:
-                break
+        if out_of_time:
+            break
     return TrainResult(trainer.model().detach(), step, time.perf_counter() - start - paused, history)
