@@ -97,6 +97,11 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=10.0)
     parser.add_argument("--work", type=Path, default=Path("/tmp/scar3d_bench_baseline"))
     parser.add_argument("--write", type=Path, default=None)
+    parser.add_argument(
+        "--reuse",
+        action="store_true",
+        help="take a scene's figures from --work/results/<scene>.json if present",
+    )
     args = parser.parse_args()
     torch.set_num_threads(2)
     rows = []
@@ -104,7 +109,13 @@ def main() -> None:
         if name == "blender" and not BLENDER.is_dir():
             print("skipping blender: ../shared/data/blender_dev not found")
             continue
-        r = run(name, args.work, args.minutes)
+        cached = args.work / "results" / f"{name}.json"
+        if args.reuse and cached.exists():
+            r = json.loads(cached.read_text())
+        else:
+            r = run(name, args.work, args.minutes)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            cached.write_text(json.dumps(r))
         rows.append(r)
         print(json.dumps({k: v for k, v in r.items() if k != "curve"}), flush=True)
         print(

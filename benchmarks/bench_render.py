@@ -111,7 +111,9 @@ def breakdown(n: int, width: int, height: int, repeats: int) -> dict[str, float]
                 lambda: _cpu.composite(proj, opac, feats, width, height, cfg), repeats
             ),
         }
-        out["compositing (kernel + autograd wrapper)"] -= out["depth sort + tile binning"]  # composite() bins too
+        out["compositing (kernel + autograd wrapper)"] -= out[
+            "depth sort + tile binning"
+        ]  # composite() bins too
         bins = _cpu.bin_projection(proj, width, height)
         out["tile entries"] = float(bins.entries.shape[0])
     return out
