@@ -42,7 +42,9 @@ def scene_inputs(name: str, work: Path) -> tuple[Path, dict[str, Camera]]:
     else:
         folder = work / "scenes" / name
         if not (folder / "cameras.json").exists():
-            generate_scenario(folder, get_suite("standard")[f"{name}_insert1"])
+            # Any scenario of the room: they share its pre-change walk.
+            suite = get_suite("standard")
+            generate_scenario(folder, suite[next(n for n in suite if n.startswith(f"{name}_"))])
         images, cameras = folder / "pre" / "images", folder / "cameras.json"
     return images, {n: Camera.from_dict(e, n) for n, e in json.loads(cameras.read_text()).items()}
 

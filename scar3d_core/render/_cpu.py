@@ -60,11 +60,11 @@ class _Composite(torch.autograd.Function):
         dtype = features.dtype
         arrays = tuple(_np(t.to(dtype)) for t in (means2d, conics, opacities, features, bins.extents))
         no_masks = np.zeros((0, height, width), dtype=arrays[0].dtype)
-        acc, trans, n_contrib, n_pixels, _, _ = kernels.forward(  # type: ignore[call-arg]
+        acc, trans, n_contrib, touched, _, _, _ = kernels.forward(  # type: ignore[call-arg]
             *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
             config.alpha_min, config.alpha_max, config.transmittance_min, no_masks,
         )  # fmt: skip
-        visible = kernels.reduce_rows(bins.entries, n_pixels[:, None], means2d.shape[0])[:, 0] > 0
+        visible = kernels.reduce_any(bins.entries, touched, means2d.shape[0])
         ctx.arrays, ctx.bins, ctx.size, ctx.config = arrays, bins, (width, height), config
         ctx.trans, ctx.n_contrib = trans, n_contrib
         visible_t = torch.from_numpy(visible)
@@ -126,7 +126,7 @@ def composite_traced(
     bins = bin_projection(proj, width, height)
     dtype = features.dtype
     arrays = tuple(_np(t.to(dtype)) for t in (proj.means2d, proj.conics, opacities, features, bins.extents))
-    acc, trans, _, n_pixels, weights, n_in = kernels.forward(  # type: ignore[call-arg]
+    acc, trans, _, _, n_pixels, weights, n_in = kernels.forward(  # type: ignore[call-arg]
         *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
         config.alpha_min, config.alpha_max, config.transmittance_min, _np(masks.to(dtype)),
     )  # fmt: skip

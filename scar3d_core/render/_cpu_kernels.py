@@ -104,8 +104,9 @@ def forward(
 
     masks: [K, H, W] float (K may be 0). Returns acc [H, W, C] (sum of w * feature), trans
     [H, W] (final transmittance), n_contrib [H, W] (index within the tile list after the last
-    splat used), and per tile entry: n_pixels [M] (pixels it contributes to), weights [M, K]
-    (sum of w * mask_k) and n_in_mask [M, K] (contributing pixels with mask_k > 0.5).
+    splat used), and per tile entry: touched [M] (contributes to some pixel), and when K > 0
+    n_pixels [M] (pixels it contributes to), weights [M, K] (sum of w * mask_k) and n_in_mask
+    [M, K] (contributing pixels with mask_k > 0.5).
     """
     n_ch = feats.shape[1]
     n_masks = masks.shape[0]
@@ -113,6 +114,7 @@ def forward(
     acc = np.zeros((height, width, n_ch), dtype)
     trans = np.ones((height, width), dtype)
     n_contrib = np.zeros((height, width), np.int32)
+    touched = np.zeros(entries.shape[0], np.bool_)
     n_pixels = np.zeros(entries.shape[0], np.int64)
     weights = np.zeros((entries.shape[0], n_masks), np.float64)
     n_in = np.zeros((entries.shape[0], n_masks), np.int64)
@@ -139,6 +141,7 @@ def forward(
             cc = conics[g, 2]
             o = opac[g]
             bx0, bx1, by0, by1 = _splat_box(u, v, extents[g, 0], extents[g, 1], x0, y0, width, height)
+            hit = False
             for y in range(by0, by1 + 1):
                 dy = v - (y + 0.5)
                 for x in range(bx0, bx1 + 1):
@@ -161,14 +164,17 @@ def forward(
                     w = alpha * tr[p]
                     for ch in range(n_ch):
                         acc_t[p, ch] += w * feats[g, ch]
-                    n_pixels[s + j] += 1
-                    for k in range(n_masks):
-                        mk = masks[k, y, x]
-                        weights[s + j, k] += w * mk
-                        if mk > 0.5:
-                            n_in[s + j, k] += 1
+                    if n_masks > 0:  # tracing: per-entry statistics (rendering skips them)
+                        n_pixels[s + j] += 1
+                        for k in range(n_masks):
+                            mk = masks[k, y, x]
+                            weights[s + j, k] += w * mk
+                            if mk > 0.5:
+                                n_in[s + j, k] += 1
                     tr[p] = next_tr
                     last[p] = j + 1
+                    hit = True
+            touched[s + j] = hit
             if n_done == n_pix:
                 break
         for y in range(y0, min(y0 + _TILE, height)):
@@ -178,7 +184,7 @@ def forward(
                 n_contrib[y, x] = last[p]
                 for ch in range(n_ch):
                     acc[y, x, ch] = acc_t[p, ch]
-    return acc, trans, n_contrib, n_pixels, weights, n_in
+    return acc, trans, n_contrib, touched, n_pixels, weights, n_in
 
 
 @nb.njit(parallel=True, cache=True)
@@ -273,6 +279,16 @@ def backward(
             row[3] += d_b
             row[4] += d_c
             row[5] += d_o
+    return out
+
+
+@nb.njit(cache=True)
+def reduce_any(entries, flags, n):
+    """Per-Gaussian OR of per-entry flags [M] -> [n]."""
+    out = np.zeros(n, np.bool_)
+    for j in range(entries.shape[0]):
+        if flags[j]:
+            out[entries[j]] = True
     return out
 
 

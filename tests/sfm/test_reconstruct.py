@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from scar3d_core.sfm import SfmError, reconstruct
+from scar3d_core.sfm import SfmConfig, SfmError, reconstruct
 from scar3d_core.sfm.align import pose_errors, umeyama
 from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
@@ -28,7 +28,8 @@ def test_reconstruct_a_generated_walk(tmp_path: Path) -> None:
         ScenarioConfig(layout_seed=1), cameras=CameraConfig(pre_views=30, post_views=1, test_views=0)
     )
     scene = load_scene(generate_scenario(tmp_path / "scene", config))
-    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm")
+    # Force the sequential-pairing path used above `max_exhaustive_images` (the CLI test covers exhaustive).
+    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm", SfmConfig(max_exhaustive_images=10))
     assert result.fraction >= 0.95, result.history
     model = read_sfm_model(result.model_dir)
     names = [c.name for c in model.cameras]
