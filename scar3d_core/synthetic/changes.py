@@ -105,8 +105,7 @@ def _one_change(
             prop = make_prop(post.next_id, category, rng, scale=2.0 if on_floor else 1.0)
             placed = place_on(prop, surface, post, rng, lcfg)
             if placed is not None:
-                post.state.objects.append(placed)
-                post.next_id += 1
+                post.add(placed)
                 return Change("insert", placed.id, placed.name, None, placed)
         raise ChangeError("found no free place to insert an object")
     candidates = _props(post, touched, asymmetric=op == "rotate")

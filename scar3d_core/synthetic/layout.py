@@ -78,6 +78,12 @@ class Layout:
     def surface(self, name: str) -> Surface:
         return next(s for s in self.surfaces if s.name == name)
 
+    def add(self, obj: SceneObject) -> SceneObject:
+        """Put a newly made object (id `next_id`) into the room and advance `next_id`."""
+        self.state.objects.append(obj)
+        self.next_id += 1
+        return obj
+
 
 def _choice(rng: np.random.Generator, options: tuple[int, ...]) -> int:
     return int(options[int(rng.integers(len(options)))])
@@ -368,8 +374,7 @@ def make_layout(seed: int, config: LayoutConfig | None = None) -> Layout:
         prop = make_prop(layout.next_id, category, rng, scale=2.0 if on_floor else 1.0)
         placed = place_on(prop, surface, layout, rng, cfg)
         if placed is not None:
-            layout.state.objects.append(placed)
-            layout.next_id += 1
+            layout.add(placed)
     for _ in range(4 * cfg.min_asymmetric_props):
         if sum(o.movable and not o.symmetric for o in layout.state.objects) >= cfg.min_asymmetric_props:
             break
@@ -377,6 +382,5 @@ def make_layout(seed: int, config: LayoutConfig | None = None) -> Layout:
         category = "lblock" if rng.uniform() < 0.5 else "box"
         placed = place_on(make_prop(layout.next_id, category, rng, elongated=True), surface, layout, rng, cfg)
         if placed is not None:
-            layout.state.objects.append(placed)
-            layout.next_id += 1
+            layout.add(placed)
     return layout
