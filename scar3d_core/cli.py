@@ -296,5 +296,67 @@ def baseline_eval(
     typer.echo(f"{result['views']} views: PSNR {result['psnr']:.2f} dB, SSIM {result['ssim']:.3f}")
 
 
+@app.command()
+def register(
+    bundle: Annotated[Path, typer.Argument(help="The site's baseline bundle (a version folder).")],
+    images: Annotated[Path, typer.Argument(help="Folder of new photos (PNG/JPEG).")],
+    out: Annotated[Path, typer.Option(help="JSON file to write the registrations to.")],
+    intrinsics: Annotated[
+        Path | None, typer.Option(help="cameras.json with the photos' intrinsics (poses are ignored).")
+    ] = None,
+    priors: Annotated[
+        Path | None, typer.Option(help="cameras.json with approximate poses in the baseline's frame.")
+    ] = None,
+    refine: Annotated[bool, typer.Option(help="Refine poses photometrically against the render.")] = True,
+    cache_dir: Annotated[
+        Path | None, typer.Option(help="Cache of feature indexes for bundles that carry none.")
+    ] = None,
+    ground_truth: Annotated[
+        Path | None,
+        typer.Option(help="cameras.json of true poses (any frame; lists baseline views): print errors."),
+    ] = None,
+) -> None:
+    """Localize new photos against a baseline; failures are listed with the reason."""
+    from dataclasses import replace
+
+    from scar3d_core.pipeline import read_cameras_json, register_batch, registration_errors
+    from scar3d_core.scene.bundle import load_bundle
+    from scar3d_core.sfm.localize import LocalizeConfig
+
+    cfg = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
+    cfg = replace(cfg, refine=replace(cfg.refine, enabled=refine))
+    bar = _Bar("register")
+    try:
+        given = read_cameras_json(intrinsics) if intrinsics else None
+        prior_poses = (
+            {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
+        )
+        regs = register_batch(bundle, images, cfg, given, prior_poses, progress=bar)
+        bar.close()
+        result: dict[str, object] = {"bundle": str(bundle), "registrations": [r.to_dict() for r in regs]}
+        if ground_truth is not None:
+            result["errors"] = registration_errors(load_bundle(bundle), regs, read_cameras_json(ground_truth))
+    except Scar3dError as exc:
+        bar.close()
+        raise _fail(exc) from exc
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(result, indent=1))
+    for reg in regs:
+        line = f"{reg.name}: {reg.status} ({reg.num_inliers} inliers / {reg.num_matches} matches)"
+        if reg.refinement is not None:
+            line += " refined" if reg.refinement.accepted else f" [{reg.refinement.reason}]"
+        typer.echo(line + (f": {reg.reason}" if reg.reason else ""))
+    ok = sum(r.registered for r in regs)
+    typer.echo(f"registered {ok}/{len(regs)} photos; wrote {out}")
+    if ground_truth is not None:
+        e = result["errors"]
+        assert isinstance(e, dict)
+        typer.echo(
+            f"median rotation error {e['median_pnp_rotation_deg']:.3f} deg (PnP) -> "
+            f"{e['median_refined_rotation_deg']:.3f} deg (refined); centre displacement "
+            f"{e['median_pnp_center_px']:.2f} -> {e['median_refined_center_px']:.2f} px at 320 wide"
+        )
+
+
 if __name__ == "__main__":
     app()

@@ -1,12 +1,14 @@
-"""The few entry points the service (and the CLI) call: build, import and evaluate a baseline."""
+"""The few entry points the service (and the CLI) call: build, import and evaluate a baseline;
+register a batch of new photos against it."""
 
 from __future__ import annotations
 
 import json
 import tempfile
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -14,11 +16,13 @@ import torch
 from scar3d_core.errors import Scar3dError
 from scar3d_core.eval.metrics import psnr, ssim
 from scar3d_core.render import rasterize
-from scar3d_core.scene.bundle import Bundle, load_bundle, write_bundle
+from scar3d_core.scene.bundle import FEATURE_INDEX, IMAGE_SUFFIXES, Bundle, load_bundle, write_bundle
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image
 from scar3d_core.scene.ply import read_ply
-from scar3d_core.sfm.align import umeyama
+from scar3d_core.sfm.align import centre_displacement_px, relative_rotation_deg, umeyama
+from scar3d_core.sfm.index import FeatureIndexConfig, build_index
+from scar3d_core.sfm.localize import LocalizeConfig, Registration, localize
 from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.sfm.reconstruct import SfmConfig, reconstruct
 from scar3d_core.train.baseline import TrainConfig, train_baseline
@@ -35,6 +39,8 @@ class BaselineConfig:
     """Structure from motion."""
     train: TrainConfig = field(default_factory=TrainConfig)
     """3DGS optimisation."""
+    index: FeatureIndexConfig = field(default_factory=FeatureIndexConfig)
+    """The feature index stored in the bundle for localizing later batches."""
     holdout_every: int = 0
     """Keep every n-th registered view out of training, for evaluation (0: train on all)."""
 
@@ -56,6 +62,8 @@ def build_baseline(
     with tempfile.TemporaryDirectory(prefix="scar3d_sfm_") as tmp:
         sfm = reconstruct(images_dir, tmp, cfg.sfm, lambda s, f: report(f"sfm: {s}", 0.3 * f))
         model = read_sfm_model(sfm.model_dir)
+        report("sfm: feature index for localization", 0.3)
+        build_index(sfm.model_dir, images_dir, cfg.index).save(sfm.model_dir / FEATURE_INDEX)
         every = cfg.holdout_every
         held = [c for i, c in enumerate(model.cameras) if every and i % every == 0]
         train_cams = [c for i, c in enumerate(model.cameras) if not (every and i % every == 0)]
@@ -144,11 +152,7 @@ def evaluate_bundle(
 ) -> dict[str, object]:
     """PSNR/SSIM of a bundle on held-out images whose cameras are in `test_cameras` (any frame)."""
     bundle = load_bundle(bundle_dir)
-    raw = json.loads(Path(test_cameras).read_text())
-    entries = (
-        raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e) for i, e in enumerate(raw))
-    )
-    cams = {Path(n).stem: Camera.from_dict(e, n) for n, e in entries}
+    cams = read_cameras_json(test_cameras)
     files = {p.stem: p for p in Path(test_images).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg")}
     names = sorted(n for n in files if n in cams)
     if not names:
@@ -157,3 +161,77 @@ def evaluate_bundle(
     images = [load_image(files[n]) for n in names]
     result = evaluate(bundle.model, [mapped[n] for n in names], images)
     return {**result, "names": names}
+
+
+def read_cameras_json(path: str | Path) -> dict[str, Camera]:
+    """A `cameras.json` (a list of entries, or {name: entry}) as {file stem: Camera}."""
+    try:
+        raw = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise Scar3dError(f"{path}: not a readable cameras JSON ({exc})") from exc
+    entries = (
+        raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e) for i, e in enumerate(raw))
+    )
+    return {Path(n).stem: Camera.from_dict(e, n) for n, e in entries}
+
+
+def register_batch(
+    bundle_dir: str | Path,
+    images: str | Path | list[Path],
+    config: LocalizeConfig | None = None,
+    intrinsics: dict[str, Camera] | None = None,
+    priors: dict[str, torch.Tensor] | None = None,
+    progress: Progress | None = None,
+) -> list[Registration]:
+    """Localize a folder (or list) of new photos against a bundle; intrinsics and priors keyed by stem."""
+    bundle = load_bundle(bundle_dir)
+    if isinstance(images, (str, Path)):
+        folder = Path(images)
+        if not folder.is_dir():
+            raise Scar3dError(f"{folder}: no such folder of photos")
+        files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        if not files:
+            raise Scar3dError(f"{folder}: no PNG or JPEG photos in it")
+    else:
+        files = [Path(p) for p in images]
+    by_name = {p.name: p for p in files}
+    stems = {p.name: p.stem for p in files}
+    return localize(
+        bundle, by_name, config,
+        intrinsics={n: intrinsics[s] for n, s in stems.items() if intrinsics and s in intrinsics},
+        priors={n: priors[s] for n, s in stems.items() if priors and s in priors},
+        progress=progress,
+    )  # fmt: skip
+
+
+def registration_errors(bundle: Bundle, registrations: list[Registration],
+                        ground_truth: dict[str, Camera]) -> dict[str, object]:  # fmt: skip
+    """Errors of registered poses (PnP and refined) against ground-truth cameras in any frame.
+
+    The ground truth is mapped into the bundle's frame with `cameras_into_bundle_frame` (it must
+    list the baseline views too). Pixel displacement is at the image centre, in pixels at 320 wide.
+    """
+    mapped = cameras_into_bundle_frame(bundle, ground_truth)
+    points = np.array(read_sfm_model(bundle.sfm_dir).points.numpy())
+    rows = []
+    for reg in registrations:
+        gt = mapped.get(Path(reg.name).stem)
+        if gt is None or not reg.registered or reg.camera is None:
+            continue
+        row: dict[str, Any] = {"name": reg.name}
+        assert reg.pnp_cam_from_world is not None
+        for label, pose in (("pnp", reg.pnp_cam_from_world), ("refined", reg.camera.cam_from_world)):
+            est = reg.camera.with_pose(pose)
+            gt_cam = replace(est, cam_from_world=gt.cam_from_world)
+            row[f"{label}_rotation_deg"] = relative_rotation_deg(est, gt_cam)
+            row[f"{label}_center_error"] = float((est.center - gt_cam.center).norm())
+            row[f"{label}_center_px"] = centre_displacement_px(est, gt_cam, points)
+        rows.append(row)
+    summary: dict[str, object] = {
+        "photos": len(registrations),
+        "registered": sum(r.registered for r in registrations),
+        "views": rows,
+    }
+    for key in ("pnp_rotation_deg", "refined_rotation_deg", "pnp_center_px", "refined_center_px"):
+        summary[f"median_{key}"] = float(np.median([r[key] for r in rows])) if rows else float("nan")
+    return summary

@@ -5,6 +5,7 @@ manifest.json     format, format_version, site, version, parent, created_at, cou
 scene.ply         the 3DGS (reference PLY layout)
 cameras.json      every baseline image: name, width, height, fx, fy, cx, cy, cam_from_world
 sfm/              COLMAP model used to localize new images (cameras, images, points3D; .bin or .txt)
+                  and, optionally, features.npz: SIFT descriptors tied to its 3D points
 images/           the baseline images at working resolution
 ```
 Bundles are written into a temporary sibling folder and renamed into place, so a reader never
@@ -32,6 +33,7 @@ BUNDLE_FORMAT = "scar3d-scene-bundle"
 BUNDLE_FORMAT_VERSION = 1
 SFM_FILES = ("cameras", "images", "points3D")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+FEATURE_INDEX = "features.npz"  # optional: descriptors of the model's 3D-point keypoints (sfm/index.py)
 
 
 class BundleError(Scar3dError):
@@ -137,11 +139,13 @@ def write_bundle(
 
 
 def _sfm_files(sfm_dir: Path) -> list[Path]:
-    """The model's files: cameras, images, points3D (and COLMAP 3.12+'s rigs, frames) of one format."""
+    """The model's files: cameras, images, points3D (and COLMAP 3.12+'s rigs, frames) of one format,
+    and the feature index when there is one."""
     for suffix in (".bin", ".txt"):
         files = [sfm_dir / f"{name}{suffix}" for name in SFM_FILES]
         if all(f.is_file() for f in files):
-            return files + [f for name in ("rigs", "frames") if (f := sfm_dir / f"{name}{suffix}").is_file()]
+            extra = [sfm_dir / f"{name}{suffix}" for name in ("rigs", "frames")] + [sfm_dir / FEATURE_INDEX]
+            return files + [f for f in extra if f.is_file()]
     raise BundleError(
         f"{sfm_dir} is not a COLMAP model: expected cameras, images and points3D as .bin or .txt files"
     )

@@ -6,6 +6,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import torch
+
+from scar3d_core.scene.camera import Camera
 
 
 def umeyama(src: np.ndarray, dst: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -64,3 +67,28 @@ def pose_errors(est_cam_from_world: np.ndarray, gt_cam_from_world: np.ndarray) -
 
 def rotation_angle_deg(rot: np.ndarray) -> float:
     return math.degrees(math.acos(float(np.clip((np.trace(rot) - 1) / 2, -1.0, 1.0))))
+
+
+def centre_displacement_px(est: Camera, gt: Camera, points: np.ndarray, reference_width: int = 320) -> float:
+    """How far (pixels at `reference_width`) the scene point seen at the centre of `gt` lands in `est`.
+
+    The point lies on `gt`'s optical axis at the median depth of `points` [P, 3] in front of it
+    (the scene depth there); both cameras share intrinsics and frame.
+    """
+    uv, z = gt.project(torch.from_numpy(points))
+    seen = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < gt.width) & (uv[:, 1] >= 0) & (uv[:, 1] < gt.height)
+    depth = float(z[seen].median()) if bool(seen.any()) else 1.0
+    ray = torch.tensor(
+        [(gt.width / 2 - gt.cx) / gt.fx, (gt.height / 2 - gt.cy) / gt.fy, 1.0], dtype=torch.float64
+    )
+    world = gt.world_from_cam.double() @ torch.cat([ray * depth, torch.ones(1, dtype=torch.float64)])
+    uv_est, _ = est.project(world[None, :3])
+    shift = uv_est[0] - torch.tensor([gt.width / 2, gt.height / 2], dtype=torch.float64)
+    return float(shift.norm()) * reference_width / gt.width
+
+
+def relative_rotation_deg(est: Camera, gt: Camera) -> float:
+    """Angle of the rotation between two cameras' orientations (same frame)."""
+    return rotation_angle_deg(
+        est.cam_from_world.double().numpy()[:3, :3] @ gt.cam_from_world.double().numpy()[:3, :3].T
+    )

@@ -34,21 +34,23 @@ def _pinhole(cam: object) -> tuple[float, float, float, float]:
     raise Scar3dError(f"COLMAP camera model {model} is not supported; undistort the images to PINHOLE first")
 
 
+def camera_of(rec: object, image: object) -> Camera:
+    """Our `Camera` of a registered pycolmap image (named by its file name)."""
+    c = rec.cameras[image.camera_id]  # type: ignore[attr-defined]
+    fx, fy, cx, cy = _pinhole(c)
+    pose = np.eye(4)
+    pose[:3] = image.cam_from_world().matrix()  # type: ignore[attr-defined]
+    return Camera(c.width, c.height, fx, fy, cx, cy, torch.from_numpy(pose), image.name)  # type: ignore[attr-defined]
+
+
 def read_sfm_model(path: str | os.PathLike[str]) -> SfmModel:
     """Cameras and points of a COLMAP model folder (binary or text)."""
     try:
         rec = pycolmap.Reconstruction(str(path))
     except (ValueError, RuntimeError) as exc:
         raise Scar3dError(f"{path}: not a readable COLMAP model ({exc})") from exc
-    cams = []
-    for image in sorted(rec.images.values(), key=lambda im: im.name):
-        if not image.has_pose:
-            continue
-        c = rec.cameras[image.camera_id]
-        fx, fy, cx, cy = _pinhole(c)
-        pose = np.eye(4)
-        pose[:3] = image.cam_from_world().matrix()
-        cams.append(Camera(c.width, c.height, fx, fy, cx, cy, torch.from_numpy(pose), image.name))
+    images = sorted(rec.images.values(), key=lambda im: im.name)
+    cams = [camera_of(rec, image) for image in images if image.has_pose]
     xyz = np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
     rgb = np.array([p.color for p in rec.points3D.values()]).reshape(-1, 3) / 255.0
     return SfmModel(cams, torch.from_numpy(xyz), torch.from_numpy(rgb).float(), rec)

@@ -1,0 +1,167 @@
+"""Localization against a small baseline built from a generated walk (slow: SfM + a short training)."""
+
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+from typer.testing import CliRunner
+
+from scar3d_core.cli import app
+from scar3d_core.pipeline import (
+    BaselineConfig,
+    build_baseline,
+    cameras_into_bundle_frame,
+    registration_errors,
+)
+from scar3d_core.render import rasterize
+from scar3d_core.scene.bundle import FEATURE_INDEX, load_bundle
+from scar3d_core.scene.imageio import load_image, save_image
+from scar3d_core.scene.random_scene import surface_scene
+from scar3d_core.sfm.index import FeatureIndex, load_or_build_index
+from scar3d_core.sfm.localize import LocalizeConfig, localize
+from scar3d_core.sfm.refine import se3_exp
+from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
+from scar3d_core.synthetic.cameras import CameraConfig
+from scar3d_core.train import TrainConfig
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
+    root = tmp_path_factory.mktemp("site")
+    config = replace(
+        ScenarioConfig(layout_seed=1, change="insert", objects=1),
+        cameras=CameraConfig(pre_views=30, post_views=4, test_views=0),
+    )
+    scene = load_scene(generate_scenario(root / "scene", config))
+    train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
+    bundle, _ = build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
+    truth = cameras_into_bundle_frame(bundle, scene.cameras)
+    return scene, bundle, truth
+
+
+def _post(scene) -> dict[str, Path]:  # type: ignore[no-untyped-def]
+    folder = scene.root / "post" / "images"
+    return {p.name: p for p in sorted(folder.iterdir())}
+
+
+def test_the_bundle_carries_a_feature_index_tied_to_its_points(site) -> None:  # type: ignore[no-untyped-def]
+    _, bundle, _ = site
+    index = FeatureIndex.load(bundle.sfm_dir / FEATURE_INDEX)
+    assert len(index.names) == len(bundle.cameras)
+    rebuilt = load_or_build_index(bundle.root, {"files": {}}, cache_dir=None)  # the bundle's own
+    assert rebuilt.names == index.names
+    # Recomputed keypoints must be tied to most of the model's 3D keypoints (same SIFT, same grey).
+    from scar3d_core.colmap_import import pycolmap
+
+    rec = pycolmap.Reconstruction(str(bundle.sfm_dir))
+    image = next(im for im in rec.images.values() if im.name == index.names[0])
+    with_3d = sum(p.has_point3D() for p in image.points2D)
+    assert len(index.descriptors[0]) >= 0.95 * with_3d
+    seen = index.points[index.point_rows[0]]
+    uv, z = index.cameras[0].project(torch.from_numpy(seen))
+    assert bool((z > 0).all()) and float(uv[:, 0].min()) >= 0 and float(uv[:, 0].max()) <= 320
+
+
+def test_post_change_views_register_accurately(site) -> None:  # type: ignore[no-untyped-def]
+    scene, bundle, _ = site
+    regs = localize(bundle, _post(scene))
+    assert all(r.registered for r in regs), [r.reason for r in regs]
+    errors = registration_errors(bundle, regs, scene.cameras)
+    assert errors["median_pnp_rotation_deg"] < 0.3, errors
+    assert errors["median_refined_center_px"] < 1.0, errors
+    for reg in regs:
+        assert reg.num_inliers >= 30 and reg.neighbors and reg.intrinsics_source == "baseline"
+        assert reg.refinement is not None
+        if reg.refinement.accepted:  # a refinement is kept only when it lowered the cost
+            assert reg.refinement.cost_after <= reg.refinement.cost_before
+        else:
+            assert torch.equal(reg.camera.cam_from_world, reg.pnp_cam_from_world) and reg.refinement.reason
+
+
+def test_bad_photos_fail_with_reasons_and_do_not_stop_the_batch(site, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    scene, bundle, _ = site
+    good = _post(scene)
+    first = load_image(next(iter(good.values())))
+    save_image(tmp_path / "blank.png", torch.full_like(first, 0.5))
+    blurred = F.avg_pool2d(first.permute(2, 0, 1)[None], 15, stride=1, padding=7, count_include_pad=False)
+    save_image(tmp_path / "blurred.png", blurred[0].permute(1, 2, 0))
+    other_cam = bundle.cameras[0]
+    with torch.no_grad():
+        other = rasterize(surface_scene(20000, other_cam, seed=9), other_cam).color.clamp(0, 1)
+    save_image(tmp_path / "elsewhere.png", other)
+    (tmp_path / "corrupt.png").write_bytes(b"\x89PNG\r\n\x1a\n" + b"\0" * 50)
+    bad = {n: tmp_path / n for n in ("blurred.png", "elsewhere.png", "corrupt.png")}
+    batch = {"blank.png": tmp_path / "blank.png", **good, **bad}
+    regs = {r.name: r for r in localize(bundle, batch, LocalizeConfig())}
+    assert list(regs) == list(batch)
+    assert all(regs[n].registered for n in good)
+    assert "blank" in regs["blank.png"].reason
+    assert "blurred" in regs["blurred.png"].reason
+    assert not regs["elsewhere.png"].registered
+    assert "matches" in regs["elsewhere.png"].reason or "pose" in regs["elsewhere.png"].reason
+    assert "not a readable image" in regs["corrupt.png"].reason
+    assert all(regs[n].camera is None for n in ("blank.png", "blurred.png", "elsewhere.png", "corrupt.png"))
+
+
+def test_pose_priors_seed_the_search_but_are_not_trusted(site) -> None:  # type: ignore[no-untyped-def]
+    scene, bundle, truth = site
+    post = _post(scene)
+    names = list(post)[:2]
+    near = se3_exp(np.array([0.01, 0.0, 0.0, 0.0, math.radians(1.0), 0.0]))
+    far = se3_exp(np.array([0.0, 0.0, 0.0, 0.0, math.radians(60.0), 0.0]))
+    priors = {
+        names[0]: torch.from_numpy(near @ truth[Path(names[0]).stem].cam_from_world.numpy()),
+        names[1]: torch.from_numpy(far @ truth[Path(names[1]).stem].cam_from_world.numpy()),
+    }
+    regs = localize(bundle, {n: post[n] for n in names}, LocalizeConfig(num_neighbors=2), priors=priors)
+    assert all(r.registered for r in regs)
+    assert (
+        regs[0].prior_deviation is not None
+        and regs[0].prior_deviation["rotation_deg"] < 3
+        and not regs[0].reason
+    )
+    assert regs[1].prior_deviation is not None and regs[1].prior_deviation["rotation_deg"] > 50
+    assert "prior" in regs[1].reason
+    assert len(regs[0].neighbors) > 2  # the views near the prior were added to the retrieved ones
+
+
+def test_given_intrinsics_and_a_cached_index(site, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    scene, bundle, _ = site
+    name, path = next(iter(_post(scene).items()))
+    cam = scene.cameras[Path(name).stem]
+    # A copy of the bundle without its feature index: the index is built and cached.
+    stripped = tmp_path / "bundle"
+    import shutil
+
+    shutil.copytree(bundle.root, stripped)
+    (stripped / "sfm" / FEATURE_INDEX).unlink()
+    manifest = json.loads((stripped / "manifest.json").read_text())
+    manifest["files"].pop(f"sfm/{FEATURE_INDEX}")
+    (stripped / "manifest.json").write_text(json.dumps(manifest))
+    cfg = LocalizeConfig(cache_dir=str(tmp_path / "cache"))
+    regs = localize(
+        load_bundle(stripped), {name: path}, cfg, intrinsics={name: (cam.fx, cam.fy, cam.cx, cam.cy)}
+    )
+    assert regs[0].registered and regs[0].intrinsics_source == "given"
+    assert regs[0].camera is not None and regs[0].camera.fx == cam.fx
+    assert len(list((tmp_path / "cache").glob("*.npz"))) == 1
+
+
+def test_cli_register_writes_registrations_and_errors(site, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    scene, bundle, _ = site
+    out = tmp_path / "reg.json"
+    args = ["register", str(bundle.root), str(scene.root / "post" / "images"), "--out", str(out)]
+    result = CliRunner().invoke(app, args + ["--ground-truth", str(scene.root / "cameras.json")])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert [r["status"] for r in data["registrations"]] == ["registered"] * 4
+    assert data["errors"]["registered"] == 4 and "median rotation error" in result.output
+    missing = CliRunner().invoke(app, ["register", str(tmp_path / "nope"), str(tmp_path), "--out", str(out)])
+    assert missing.exit_code == 2 and "no such bundle" in missing.output
