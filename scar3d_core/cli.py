@@ -328,9 +328,7 @@ def register(
     bar = _Bar("register")
     try:
         given = read_cameras_json(intrinsics) if intrinsics else None
-        prior_poses = (
-            {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
-        )
+        prior_poses = {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
         regs = register_batch(bundle, images, cfg, given, prior_poses, progress=bar)
         bar.close()
         result: dict[str, object] = {"bundle": str(bundle), "registrations": [r.to_dict() for r in regs]}

@@ -48,7 +48,7 @@ class LocalizeConfig:
     """Descriptor matching."""
     refine: RefineConfig = field(default_factory=RefineConfig)
     """Photometric refinement against the baseline render."""
-    query_retrieval_features: int = 1024
+    query_retrieval_features: int = 512
     """Largest-scale descriptors of the new photo used to rank the baseline images."""
     num_neighbors: int = 8
     """Baseline images, best ranked first, matched in full against each photo."""

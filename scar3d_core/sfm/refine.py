@@ -16,9 +16,10 @@ photo, corrected by a per-channel gain and bias, and the render:
 
 Changed regions (objects added, removed, moved) are outliers: the Cauchy weights fall off with the
 residual, scaled by a robust estimate of the residual spread (MAD). The refined pose is kept only
-when it lowers the full-resolution robust cost of the PnP pose and moved the camera less than
-`max_rotation_deg` / `max_translation_fraction`; otherwise the PnP pose is kept and the reason
-recorded, so refinement never makes a good pose worse.
+when it lowers the full-resolution robust cost of the initial (PnP) pose by at least
+`min_relative_improvement` and moved the camera less than `max_rotation_deg` and
+`max_translation_fraction`; otherwise the initial pose is kept and the reason recorded, so
+refinement never makes a good pose worse.
 """
 
 from __future__ import annotations
@@ -51,7 +52,9 @@ class RefineConfig:
     levels: tuple[float, ...] = (0.25, 0.5, 1.0)
     """Image scales of the coarse-to-fine pyramid, coarsest first."""
     renders_per_level: int = 2
-    """direct: renders per level; the pose is solved against each render's depth in between."""
+    """direct: renders per coarse level; the pose is solved against each render's depth in between."""
+    finest_renders: int = 1
+    """direct: renders at the finest level (the costly one; the pose is nearly final by then)."""
     iterations: int = 10
     """direct: Levenberg-Marquardt steps per render. rasterizer: Adam steps per level x 4."""
     min_alpha: float = 0.95
@@ -66,6 +69,12 @@ class RefineConfig:
     """Initial Levenberg-Marquardt damping (relative to the diagonal)."""
     step_tolerance: float = 1e-6
     """Stop when a step changes the pose by less than this (radians / scene units)."""
+    min_relative_improvement: float = 0.03
+    """Keep the refined pose only if it lowers the full-resolution robust cost by this fraction:
+    a good PnP pose sits in a flat basin where smaller gains are render noise, not alignment."""
+    max_pixels: int = 20_000
+    """direct: at most this many pixels per render take part, those with the strongest render
+    gradient (flat pixels carry no pose information)."""
     max_rotation_deg: float = 2.0
     """Reject a refinement that rotates the camera further than this from the PnP pose."""
     max_translation_fraction: float = 0.05
@@ -183,6 +192,11 @@ class _Warp:
     def __init__(self, color: np.ndarray, depth: np.ndarray, alpha: np.ndarray, photo: np.ndarray,
                  camera: Camera, cfg: RefineConfig) -> None:  # fmt: skip
         ys, xs = np.nonzero((alpha >= cfg.min_alpha) & (depth > 0))
+        if len(ys) > cfg.max_pixels:
+            gy, gx = np.gradient(color.mean(axis=2))
+            strength = np.hypot(gx, gy)[ys, xs]
+            keep = np.argpartition(-strength, cfg.max_pixels)[: cfg.max_pixels]
+            ys, xs = ys[keep], xs[keep]
         z = depth[ys, xs]
         self.points = np.stack(
             [(xs + 0.5 - camera.cx) / camera.fx * z, (ys + 0.5 - camera.cy) / camera.fy * z, z], axis=1
@@ -333,8 +347,11 @@ def refine_pose(model: GaussianModel, camera: Camera, photo: Tensor, config: Ref
         reason = (
             f"refinement moved the camera {moved:.3g} (> {cfg.max_translation_fraction} x depth); kept PnP"
         )
-    elif not cost_after <= cost_before:
-        reason = f"refinement did not lower the photometric cost ({cost_after:.4g} >= {cost_before:.4g})"
+    elif not cost_after <= (1.0 - cfg.min_relative_improvement) * cost_before:
+        reason = (
+            f"refinement did not lower the photometric cost by {cfg.min_relative_improvement:.0%} "
+            f"({cost_before:.4g} -> {cost_after:.4g}); kept PnP"
+        )
     accepted = not reason
     return RefineResult(pose if accepted else init, accepted, reason, cost_before, cost_after, rot_change,
                         moved, inl_after if accepted else inl_before)  # fmt: skip
@@ -348,10 +365,11 @@ def _refine_direct(model: GaussianModel, camera: Camera, photo: Tensor, raster: 
                    cfg: RefineConfig) -> Tensor:  # fmt: skip
     pose = camera.cam_from_world.double().numpy().copy()
     gain, bias = np.ones(3), np.zeros(3)
-    for scale in cfg.levels:
+    for k, scale in enumerate(cfg.levels):
         cam = _level_camera(camera, scale)
         level_photo = resize(photo, cam.width, cam.height).numpy()
-        for _ in range(cfg.renders_per_level):
+        renders = cfg.finest_renders if k == len(cfg.levels) - 1 else cfg.renders_per_level
+        for _ in range(renders):
             color, depth, alpha = _render(model, cam.with_pose(torch.from_numpy(pose)), raster)
             warp = _Warp(color, depth, alpha, level_photo, cam, cfg)
             if len(warp.points) < 50:

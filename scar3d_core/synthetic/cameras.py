@@ -46,6 +46,14 @@ class CameraConfig:
     """... and this much higher than it."""
     target_eye_height: tuple[float, float] = (0.9, 1.9)
     """... within these camera heights."""
+    coverage_angle_deg: float = 30.0
+    """A post-change or test camera's target must be seen by a pre-change camera from a direction
+    within this angle of its own ... (the baseline must cover the view: SCaR-3D renders the
+    baseline at every post view, and a view the baseline never saw cannot be rendered)."""
+    coverage_scale: float = 2.0
+    """... and from no more than this many times its distance."""
+    target_tries: int = 60
+    """Candidate cameras tried per post-change or test view before the last valid one is kept."""
 
 
 def _inside_furniture(p: np.ndarray, layout: Layout, margin: float) -> bool:
@@ -123,13 +131,12 @@ def targeted_views(
     cfg: CameraConfig,
     prefix: str,
     accept=None,  # type: ignore[no-untyped-def]
-    tries: int = 25,
 ) -> list[Camera]:
     """Views looking at `targets` (cycled, e.g. the changed objects) from nearby places in the room.
 
     Each camera stands `target_distance` away from its target, higher than it, clear of the
-    walls and the furniture. `accept(camera) -> bool` may reject a candidate (e.g. when the target
-    is hidden); after `tries` rejections the last valid candidate is kept.
+    walls and the furniture. `accept(camera, target) -> bool` may reject a candidate (e.g. when the
+    target is hidden); after `cfg.target_tries` rejections the last valid candidate is kept.
     """
     cams: list[Camera] = []
     margin = cfg.min_clearance
@@ -137,7 +144,7 @@ def targeted_views(
         target = targets[i % len(targets)]
         name = f"{prefix}_{i:04d}"
         cam = None
-        for _ in range(tries):
+        for _ in range(cfg.target_tries):
             theta = rng.uniform(0, 2 * math.pi)
             dist = rng.uniform(*cfg.target_distance)
             eye = target + np.array(
@@ -149,9 +156,28 @@ def targeted_views(
             if _inside_furniture(eye, layout, margin):
                 continue
             cam = _camera(eye, target + rng.normal(0, 0.08, size=3), cfg, name)
-            if accept is None or accept(cam):
+            if accept is None or accept(cam, target):
                 break
         if cam is None:  # nowhere clear near the target: look at it from the room's centre
             cam = _camera(np.array([0.0, 0.0, cfg.eye_height]), target, cfg, name)
         cams.append(cam)
     return cams
+
+
+def covered_by(cam: Camera, target: np.ndarray, others: list[Camera], cfg: CameraConfig) -> bool:
+    """Whether one of `others` sees `target` [3] (inside its image) from a direction within
+    `coverage_angle_deg` of `cam`'s and from no more than `coverage_scale` times `cam`'s distance."""
+    point = torch.from_numpy(np.asarray(target, dtype=np.float64))[None]
+    ray = target - cam.center.double().numpy()
+    dist = float(np.linalg.norm(ray))
+    cos_min = math.cos(math.radians(cfg.coverage_angle_deg))
+    for other in others:
+        uv, z = other.project(point)
+        u, v = float(uv[0, 0]), float(uv[0, 1])
+        if not (float(z[0]) > 0 and 0 <= u < other.width and 0 <= v < other.height):
+            continue
+        theirs = target - other.center.double().numpy()
+        their_dist = float(np.linalg.norm(theirs))
+        if their_dist <= cfg.coverage_scale * dist and float(theirs @ ray) / (their_dist * dist) >= cos_min:
+            return True
+    return False

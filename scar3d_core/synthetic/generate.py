@@ -13,7 +13,7 @@ from PIL import Image
 
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.colmap import write_colmap_text
-from scar3d_core.synthetic.cameras import CameraConfig, pre_walk, targeted_views
+from scar3d_core.synthetic.cameras import CameraConfig, covered_by, pre_walk, targeted_views
 from scar3d_core.synthetic.changes import ChangeConfig, make_changes
 from scar3d_core.synthetic.layout import Layout, LayoutConfig, make_layout
 from scar3d_core.synthetic.scene import SceneState, render_view
@@ -132,7 +132,9 @@ def generate_scenario(
                 lo, hi = obj.box()
                 targets.append((lo + hi) / 2)
 
-    def shows_change(cam: Camera) -> bool:
+    def shows_change(cam: Camera, target: np.ndarray) -> bool:
+        if not covered_by(cam, target, pre_cams, cfg.cameras):
+            return False
         small = cam.scaled(cam.width // 4, cam.height // 4)
         a = render_view(post_state, small, shade=False).ids
         b = render_view(layout.state, small, shade=False).ids

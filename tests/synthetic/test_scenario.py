@@ -9,6 +9,7 @@ import torch
 from typer.testing import CliRunner
 
 from scar3d_core.cli import app
+from scar3d_core.scene.camera import Camera, look_at
 from scar3d_core.scene.colmap import read_colmap_cameras_text
 from scar3d_core.synthetic import (
     CHANGE_TYPES,
@@ -18,11 +19,12 @@ from scar3d_core.synthetic import (
     get_suite,
     load_scene,
 )
-from scar3d_core.synthetic.cameras import CameraConfig
+from scar3d_core.synthetic.cameras import CameraConfig, covered_by
 from scar3d_core.synthetic.changes import make_changes
 from scar3d_core.synthetic.generate import state_of
 from scar3d_core.synthetic.layout import make_layout
 
+SMALL_CAMERA = Camera.from_fov(96, 72, 70.0, torch.eye(4, dtype=torch.float64))
 SMALL = ScenarioConfig(
     cameras=CameraConfig(width=96, height=72, pre_views=6, post_views=3, test_views=2),
     supersample=1,
@@ -167,3 +169,21 @@ def test_pycolmap_registers_the_pre_walk(tmp_path: Path) -> None:
     models = pycolmap.incremental_mapping(db, images, tmp_path / "sparse")
     best = max(models.values(), key=lambda r: r.num_reg_images())
     assert best.num_reg_images() >= math.ceil(0.95 * len(scene.splits["pre"]))
+
+
+def test_coverage_needs_a_baseline_view_from_the_same_side_and_range() -> None:
+
+    cfg = CameraConfig()
+    target = np.array([0.0, 0.0, 0.5])
+
+    def cam(eye):  # type: ignore[no-untyped-def]
+        pose = look_at(torch.tensor(eye, dtype=torch.float64), torch.from_numpy(target))
+        return replace(SMALL_CAMERA, cam_from_world=pose)
+
+    pre = [cam([2.0, 0.0, 1.5])]
+    assert covered_by(cam([1.5, 0.2, 1.3]), target, pre, cfg)  # same side, a little closer
+    assert not covered_by(cam([-1.5, 0.0, 1.3]), target, pre, cfg)  # the other side
+    assert not covered_by(cam([0.5, 0.0, 0.8]), target, pre, cfg)  # more than 2x closer than any view
+    looking_away = [replace(SMALL_CAMERA, cam_from_world=look_at(torch.tensor([2.0, 0.0, 1.5]),
+                                                                 torch.tensor([4.0, 0.0, 1.5])))]  # fmt: skip
+    assert not covered_by(cam([1.5, 0.2, 1.3]), target, looking_away, cfg)  # target not in its image
