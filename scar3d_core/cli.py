@@ -356,5 +356,58 @@ def register(
         )
 
 
+@app.command()
+def detect(
+    bundle: Annotated[Path, typer.Argument(help="The site's baseline bundle (a version folder).")],
+    images: Annotated[Path, typer.Argument(help="Folder of new photos (PNG/JPEG) of the site.")],
+    out: Annotated[Path, typer.Option(help="Result folder to create (result.json, views/<name>/*.png).")],
+    intrinsics: Annotated[
+        Path | None, typer.Option(help="cameras.json with the photos' intrinsics (poses are ignored).")
+    ] = None,
+    priors: Annotated[
+        Path | None, typer.Option(help="cameras.json with approximate poses in the baseline's frame.")
+    ] = None,
+    encoder: Annotated[
+        str, typer.Option(help="Feature encoder: local-stats, efficientnet-lite0, efficientsam-onnx.")
+    ] = "local-stats",
+    encoder_model: Annotated[Path | None, typer.Option(help="EfficientSAM encoder ONNX file.")] = None,
+    stage: Annotated[
+        str, typer.Option(help="full, or an ablation: 3d (no pruning), 2d (masks only).")
+    ] = "full",
+    cache_dir: Annotated[
+        Path | None, typer.Option(help="Cache of feature indexes for bundles that carry none.")
+    ] = None,
+) -> None:
+    """Register new photos, find added and removed objects, write per-view masks and change objects."""
+    from dataclasses import replace
+
+    from scar3d_core.detect import DetectConfig
+    from scar3d_core.pipeline import detect_batch, read_cameras_json
+    from scar3d_core.sfm.localize import LocalizeConfig
+
+    loc = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
+    det = replace(DetectConfig(), encoder=encoder, stage=stage,
+                  encoder_model=None if encoder_model is None else str(encoder_model))  # fmt: skip
+    bar = _Bar("detect")
+    try:
+        given = read_cameras_json(intrinsics) if intrinsics else None
+        prior_poses = {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
+        regs, result, path = detect_batch(bundle, images, out, loc, det, given, prior_poses, progress=bar)
+    except (Scar3dError, ValueError) as exc:
+        bar.close()
+        raise _fail(exc) from exc
+    bar.close()
+    for reg in regs:
+        if not reg.registered:
+            typer.echo(f"  not registered: {reg.name}: {reg.reason}")
+    for view in result.views:
+        typer.echo(f"{view.name}: addition {float(view.addition.float().mean()):.2%}, "
+                   f"removal {float(view.removal.float().mean()):.2%} of the image")  # fmt: skip
+    for obj in result.objects:
+        typer.echo(f"object {obj.id}: {obj.label}, {obj.gaussians} Gaussians, seen in {len(obj.views)} views")
+    timing = ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items())
+    typer.echo(f"{len(result.objects)} change objects; {timing}; wrote {path}")
+
+
 if __name__ == "__main__":
     app()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -13,6 +14,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
+from scar3d_core.detect.result import write_result
 from scar3d_core.errors import Scar3dError
 from scar3d_core.eval.metrics import psnr, ssim
 from scar3d_core.render import rasterize
@@ -185,17 +188,12 @@ def register_batch(
 ) -> list[Registration]:
     """Localize a folder (or list) of new photos against a bundle; intrinsics and priors keyed by stem."""
     bundle = load_bundle(bundle_dir)
-    if isinstance(images, (str, Path)):
-        folder = Path(images)
-        if not folder.is_dir():
-            raise Scar3dError(f"{folder}: no such folder of photos")
-        files = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-        if not files:
-            raise Scar3dError(f"{folder}: no PNG or JPEG photos in it")
-    else:
-        files = [Path(p) for p in images]
-    by_name = {p.name: p for p in files}
-    stems = {p.name: p.stem for p in files}
+    if isinstance(images, (str, Path)) and not Path(images).is_dir():
+        raise Scar3dError(f"{images}: no such folder of photos")
+    by_name = _batch_files(images)
+    if not by_name:
+        raise Scar3dError(f"{images}: no PNG or JPEG photos in it")
+    stems = {name: p.stem for name, p in by_name.items()}
     return localize(
         bundle, by_name, config,
         intrinsics={n: intrinsics[s] for n, s in stems.items() if intrinsics and s in intrinsics},
@@ -235,3 +233,41 @@ def registration_errors(bundle: Bundle, registrations: list[Registration],
     for key in ("pnp_rotation_deg", "refined_rotation_deg", "pnp_center_px", "refined_center_px"):
         summary[f"median_{key}"] = float(np.median([r[key] for r in rows])) if rows else float("nan")
     return summary
+
+
+def detect_batch(
+    bundle_dir: str | Path,
+    images: str | Path | list[Path],
+    out: str | Path,
+    localize_config: LocalizeConfig | None = None,
+    detect_config: DetectConfig | None = None,
+    intrinsics: dict[str, Camera] | None = None,
+    priors: dict[str, torch.Tensor] | None = None,
+    progress: Progress | None = None,
+) -> tuple[list[Registration], DetectionResult, Path]:
+    """Register a batch against a bundle, detect changes, write the change result bundle to `out`."""
+    report = progress or (lambda stage, fraction: None)
+    if Path(out).exists():
+        raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
+    regs = register_batch(bundle_dir, images, localize_config, intrinsics, priors,
+                          lambda s, f: report(f"register: {s}", 0.4 * f))  # fmt: skip
+    good = [r for r in regs if r.registered and r.camera is not None]
+    if not good:
+        reasons = "; ".join(f"{r.name}: {r.reason}" for r in regs[:3])
+        raise Scar3dError(f"no photo of the batch could be registered against {bundle_dir} ({reasons})")
+    bundle = load_bundle(bundle_dir)
+    files = _batch_files(images)
+    views = [(r.camera, load_image(files[r.name])) for r in good if r.camera is not None]
+    t0 = time.perf_counter()
+    detection = detect_changes(bundle.model, views, detect_config,
+                               progress=lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
+    detection.seconds["total_detection"] = time.perf_counter() - t0
+    detection.seconds["registration"] = sum(r.seconds for r in regs)
+    path = write_result(out, regs, detection, {"bundle": str(bundle_dir), "base_version": bundle.version})
+    return regs, detection, path
+
+
+def _batch_files(images: str | Path | list[Path]) -> dict[str, Path]:
+    if isinstance(images, (str, Path)):
+        return {p.name: p for p in sorted(Path(images).iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES}
+    return {Path(p).name: Path(p) for p in images}

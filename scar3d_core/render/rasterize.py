@@ -152,3 +152,28 @@ def trace(
     return TraceOutput(
         weights, n_pixels, n_in, render.visible, proj.depths, center_pixel, center_depth, render
     )
+
+
+@torch.no_grad()
+def render_values(
+    model: GaussianModel, camera: Camera, values: Tensor, config: RasterConfig | None = None
+) -> tuple[Tensor, Tensor]:
+    """Alpha-composite arbitrary per-Gaussian values instead of colours (CPU kernels).
+
+    Args:
+        values: [N, C] one row per Gaussian (e.g. 1 for selected Gaussians, 0 for the others:
+            the result is then the selected Gaussians' share of each pixel, occlusion included).
+    Returns:
+        image [H, W, C] (sum of alpha * T * value per pixel) and alpha [H, W].
+    """
+    config = config or RasterConfig()
+    model = model.to("cpu")
+    assert values.shape[0] == len(model), (
+        f"values must be [N, C] with N = {len(model)}, got {tuple(values.shape)}"
+    )
+    opacities = model.opacities
+    proj = project_gaussians(model.means, model.quats, model.log_scales, opacities, camera, config)
+    acc, trans, _ = _cpu.composite(
+        proj, opacities, values.to(model.dtype), camera.width, camera.height, config
+    )
+    return acc, 1.0 - trans

@@ -1,0 +1,302 @@
+"""Change detection for one registered batch: ALGORITHM.md sections 1-5 in order.
+
+1. Render the baseline at every registered post view; encode render and photo; signed distance;
+   directional masks M1, M2 (`difference.py`). The 3D stages use their union M = M1 | M2:
+   the sign of D says whether the render or the photo is brighter along v, not whether an object
+   was added or removed.
+2. Vote on the baseline Gaussians with M (`voting.py`), select by the aggregated vote.
+3. Prune with the occlusion-aware centre test.
+4. Cluster the selected Gaussians into regions; a region's retention rate decides its direction.
+5. Per view: a removal region's mask is the share of the pixel rendered by its surviving
+   Gaussians (occlusion included) together with the components of M it supports; an addition's
+   mask is the components of M its selected Gaussians support (their share of the pixel: the
+   new object is not in the baseline, the background behind it is), outside the removal masks.
+   Components no region supports are dropped (seen in one view only: render artefacts).
+   Optional validation snaps every mask component to the best
+   segment of an image segmenter (`validate.py`).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from scar3d_core.detect.components import dilate, label
+from scar3d_core.detect.difference import (
+    DifferenceConfig,
+    directional_masks,
+    principal_direction,
+    signed_distance,
+)
+from scar3d_core.detect.encoders import make_encoder
+from scar3d_core.detect.interfaces import FeatureEncoder, Segmenter
+from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, make_regions
+from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
+from scar3d_core.render import rasterize, render_values
+from scar3d_core.render.config import RasterConfig
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.gaussians import GaussianModel
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """Change detection (one configuration for every scene)."""
+
+    encoder: str = "local-stats"
+    """Feature encoder: 'local-stats' (no weights), 'efficientnet-lite0' or 'efficientsam-onnx'."""
+    encoder_model: str | None = None
+    """ONNX file of the EfficientSAM encoder (encoder 'efficientsam-onnx' and the SAM segmenter)."""
+    difference: DifferenceConfig = field(default_factory=DifferenceConfig)
+    """2D signed-distance differencing."""
+    voting: VotingConfig = field(default_factory=VotingConfig)
+    """Multi-view voting."""
+    prune: PruneConfig = field(default_factory=PruneConfig)
+    """Multi-view pruning."""
+    regions: RegionConfig = field(default_factory=RegionConfig)
+    """Change regions and their direction."""
+    mask_share: float = 0.25
+    """A pixel belongs to a removal's footprint when the region's kept Gaussians render at least
+    this share of it (the footprint completes what the 2D mask missed)."""
+    component_support: float = 0.05
+    """A component of the 2D mask M is kept when some region's Gaussians render at least this mean
+    share of it (multi-view support); it takes that region's label. 0 keeps every component."""
+    removal_margin: int = 2
+    """Pixels of M within this distance of a removal mask are not additions."""
+    direction: str = "depth"
+    """How a region's direction is decided: 'depth' (ours: in the baseline render, is the changed
+    area nearer than its surroundings, i.e. an object that is gone?) or 'retention' (the paper's
+    retention rate after pruning)."""
+    depth_step: float = 0.03
+    """'depth': a region is a removal when, in the median view, its pixels render nearer than a
+    ring around them by more than this fraction of the ring's depth."""
+    ring_width: int = 6
+    """'depth': width in pixels of the ring around a mask component."""
+    stage: str = "full"
+    """'full'; or an ablation: '2d' (the per-view masks M only) or '3d' (voting without pruning)."""
+    raster: RasterConfig = field(default_factory=lambda: RasterConfig(backend="cpu"))
+    """Rendering settings."""
+
+
+@dataclass
+class ViewResult:
+    """Masks of one view."""
+
+    name: str
+    camera: Camera
+    addition: Tensor  # [H, W] bool
+    removal: Tensor  # [H, W] bool
+    m1: Tensor  # [H, W] bool, the directional masks of the 2D difference
+    m2: Tensor
+    render: Tensor  # [H, W, 3] the baseline rendered at the view
+    regions: list[dict[str, object]] = field(default_factory=list)  # per-view labelled components
+
+    @property
+    def change(self) -> Tensor:
+        return self.addition | self.removal
+
+
+@dataclass
+class ChangeObject:
+    """A change region seen in the batch."""
+
+    id: int
+    label: str
+    box_min: list[float]
+    box_max: list[float]
+    retention: float
+    gaussians: int  # selected baseline Gaussians (for a removal: those to delete)
+    views: list[str]
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "id": self.id,
+            "label": self.label,
+            "box_min": self.box_min,
+            "box_max": self.box_max,
+            "retention": round(self.retention, 4),
+            "gaussians": self.gaussians,
+            "views": self.views,
+        }
+
+
+@dataclass
+class DetectionResult:
+    """Everything detection found in a batch."""
+
+    views: list[ViewResult]
+    objects: list[ChangeObject]
+    regions: list[Region]
+    seconds: dict[str, float]
+
+
+def detect_changes(
+    model: GaussianModel,
+    views: list[tuple[Camera, Tensor]],
+    config: DetectConfig | None = None,
+    encoder: FeatureEncoder | None = None,
+    segmenter: Segmenter | None = None,
+    progress: Progress | None = None,
+    change_masks: list[Tensor] | None = None,
+) -> DetectionResult:
+    """Detect added and removed objects.
+
+    Args:
+        model: the baseline 3DGS.
+        views: registered post views: (camera named like the photo, photo [H, W, 3] in [0, 1]).
+        encoder: overrides `config.encoder`; segmenter: validates the masks (None: no validation).
+        change_masks: per view [H, W] bool masks M that replace the 2D difference (to test the 3D
+            stages on their own, e.g. with ground-truth masks).
+    """
+    cfg = config or DetectConfig()
+    report = progress or (lambda stage, fraction: None)
+    enc = encoder or make_encoder(cfg.encoder, cfg.encoder_model)
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    renders, depths, features = [], [], []
+    for k, (cam, photo) in enumerate(views):
+        report(f"render and encode {cam.name}", 0.4 * k / max(len(views), 1))
+        with torch.no_grad():
+            out = rasterize(model, cam, config=cfg.raster)
+        ren = out.color.clamp(0, 1).float()
+        renders.append(ren)
+        depths.append(out.depth.double())
+        features.append((enc.encode(ren), enc.encode(photo.float())))
+    seconds["render_encode"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    direction = None
+    if cfg.difference.pca == "batch":
+        d = features[0][0].shape[-1]
+        direction = principal_direction(torch.cat([f.reshape(-1, d) for pair in features for f in pair]))
+    elif cfg.difference.pca != "pair":
+        raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
+    m1s, m2s = [], []
+    for (cam, _), (f_ren, f_post) in zip(views, features, strict=True):
+        dist = signed_distance(f_ren, f_post, direction)
+        m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
+        m1s.append(m1)
+        m2s.append(m2)
+    masks = [a | b for a, b in zip(m1s, m2s, strict=True)] if change_masks is None else change_masks
+    seconds["difference"] = time.perf_counter() - t0
+    results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren)
+               for (cam, _), m, a, b, ren in zip(views, masks, m1s, m2s, renders, strict=True)]  # fmt: skip
+    if cfg.stage == "2d":
+        for r, m in zip(results, masks, strict=True):
+            r.addition = m.clone()
+        return DetectionResult(results, [], [], seconds)
+    if cfg.stage not in ("full", "3d"):
+        raise ValueError(f"unknown detection stage {cfg.stage!r}: use 'full', '3d' or '2d'")
+
+    report("voting", 0.5)
+    t0 = time.perf_counter()
+    cams = [cam for cam, _ in views]
+    traces = trace_views(model, cams, masks, cfg.raster)
+    votes, _ = aggregate_votes(traces, cfg.voting)
+    selected = torch.nonzero(votes > cfg.voting.threshold).squeeze(1)
+    seconds["voting"] = time.perf_counter() - t0
+    report("pruning", 0.7)
+    t0 = time.perf_counter()
+    if cfg.stage == "3d":
+        keep = torch.ones(len(selected), dtype=torch.bool)
+    else:
+        keep, _, _ = prune(selected, traces, masks, model.opacities.detach().double(), cfg.prune)
+    centre_depths = [t.center_depth[selected][t.visible[selected]] for t in traces]
+    pooled = torch.cat(centre_depths) if centre_depths else torch.zeros(0, dtype=torch.float64)
+    depth_scale = float(pooled.median()) if len(pooled) else 1.0
+    regions = make_regions(model.means.detach(), selected, keep, depth_scale, cfg.regions)
+    if cfg.stage == "3d":  # no pruning, so no direction either: everything voted is a removal footprint
+        for region in regions:
+            region.label = REMOVAL
+    seconds["pruning"] = time.perf_counter() - t0
+    report("masks", 0.8)
+    t0 = time.perf_counter()
+    if cfg.direction == "depth":
+        _direction_by_depth(model, results, masks, depths, regions, cfg)
+    elif cfg.direction != "retention":
+        raise ValueError(f"unknown direction cue {cfg.direction!r}: use 'depth' or 'retention'")
+    objects = _masks(model, results, masks, regions, cfg)
+    seconds["masks"] = time.perf_counter() - t0
+    if segmenter is not None:
+        from scar3d_core.detect.validate import ValidateConfig, validate
+
+        report("validation", 0.9)
+        t0 = time.perf_counter()
+        photos = [photo for _, photo in views]
+        validate(results, photos, segmenter, ValidateConfig())
+        seconds["validation"] = time.perf_counter() - t0
+    report("done", 1.0)
+    return DetectionResult(results, objects, regions, seconds)
+
+
+def _direction_by_depth(model: GaussianModel, results: list[ViewResult], masks: list[Tensor],
+                        depths: list[Tensor], regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
+    """Relabel regions: a removed object rendered in the baseline stands in front of its surroundings;
+    behind an added one the baseline shows background continuous with them."""
+    values = torch.zeros(len(model), len(regions), dtype=model.dtype)
+    for r, region in enumerate(regions):
+        values[region.members, r] = 1.0
+    steps: list[list[float]] = [[] for _ in regions]
+    for view, mask, depth in zip(results, masks, depths, strict=True):
+        share, _ = render_values(model, view.camera, values, cfg.raster)
+        labels, count = label(mask)
+        for c in range(1, count + 1):
+            comp = labels == c
+            support = share[comp].mean(0)
+            best = int(torch.argmax(support))
+            if float(support[best]) < cfg.component_support:
+                continue
+            ring = dilate(comp, cfg.ring_width) & ~dilate(comp, 1)
+            inside, around = depth[comp], depth[ring]
+            inside, around = inside[inside > 0], around[around > 0]
+            if len(inside) and len(around):
+                ring_depth = float(around.median())
+                steps[best].append((ring_depth - float(inside.median())) / ring_depth)
+    for region, values_r in zip(regions, steps, strict=True):
+        if values_r:
+            step = float(torch.tensor(values_r).median())
+            region.label = REMOVAL if step > cfg.depth_step else ADDITION
+
+
+def _masks(model: GaussianModel, results: list[ViewResult], masks: list[Tensor], regions: list[Region],
+           cfg: DetectConfig) -> list[ChangeObject]:  # fmt: skip
+    """Fill every view's addition/removal masks from the regions; returns the change objects."""
+    n = len(model)
+    if not regions:
+        return []
+    # Channel r: region r's Gaussians (kept ones for removals, all selected for additions).
+    values = torch.zeros(n, len(regions), dtype=model.dtype)
+    for r, region in enumerate(regions):
+        values[region.kept if region.label == REMOVAL else region.members, r] = 1.0
+    seen: dict[int, list[str]] = {r.id: [] for r in regions}
+    for view, mask in zip(results, masks, strict=True):
+        share, _ = render_values(model, view.camera, values, cfg.raster)  # [H, W, R]
+        addition, removal = torch.zeros_like(mask), torch.zeros_like(mask)
+        owner = torch.full(mask.shape, -1, dtype=torch.int64)
+        labels, count = label(mask)
+        for c in range(1, count + 1):  # a component of M is kept when a region supports it
+            comp = labels == c
+            support = share[comp].mean(0)
+            best = int(torch.argmax(support))
+            if float(support[best]) >= cfg.component_support:
+                (removal if regions[best].label == REMOVAL else addition)[comp] = True
+                owner[comp] = best
+        for r, region in enumerate(regions):  # removal footprints complete what M missed
+            if region.label == REMOVAL:
+                footprint = share[..., r] >= cfg.mask_share
+                removal |= footprint
+                owner[footprint & (owner < 0)] = r
+        view.removal = removal
+        view.addition = addition & ~dilate(removal, cfg.removal_margin)
+        for r, region in enumerate(regions):
+            px = int((owner == r).sum())
+            if px:
+                seen[region.id].append(view.name)
+                view.regions.append({"object": region.id, "label": region.label, "pixels": px})
+    return [ChangeObject(r.id, r.label, r.box_min, r.box_max, r.retention,
+                         len(r.kept) if r.label == REMOVAL else len(r.members), seen[r.id])
+            for r in regions if seen[r.id]]  # fmt: skip

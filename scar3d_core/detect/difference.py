@@ -1,0 +1,107 @@
+"""2D difference (ALGORITHM.md section 1): PCA signed distance between render and photo features.
+
+For a pair, the features of both images are pooled, centred, and their first principal
+direction v is found; D(p) = (f_ren(p) - f_post(p)) . v / |v|. The signed distance is computed
+at the feature resolution and the scalar map upsampled. Two directional masks follow:
+M1 = D > eps1 and M2 = D < eps2. The sign of v is arbitrary; which mask holds additions is
+decided later (section 4), per change region.
+
+Thresholds are chosen automatically, per view: the spread of D over a view is estimated
+robustly (MAD around the median, so changed pixels barely move it) and eps = median +- k x
+spread, but never closer to the median than `min_threshold` (in feature units): a view without
+change has a small spread, and the floor keeps its render noise out of the masks. The code's
+single PCA direction fitted over all views of the batch is available as `pca="batch"`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+MAD_TO_SIGMA = 1.4826
+
+
+@dataclass(frozen=True)
+class DifferenceConfig:
+    """Signed-distance differencing and its automatic thresholds."""
+
+    pca: str = "pair"
+    """'pair': one PCA direction per render/photo pair (paper); 'batch': one over all views (code)."""
+    k_sigma: float = 5.0
+    """Thresholds lie this many robust standard deviations of D from its median."""
+    min_threshold: float = 0.06
+    """... and at least this far from it (feature units; the default encoder's are colour units)."""
+    smooth_sigma: float = 0.0
+    """Gaussian blur (feature pixels) of D before thresholding (0: none)."""
+    min_area_fraction: float = 0.0005
+    """Connected mask components smaller than this fraction of the image are dropped."""
+
+
+def principal_direction(features: Tensor) -> Tensor:
+    """First principal direction [d] of feature vectors [P, d] (unit length)."""
+    centred = features - features.mean(0, keepdim=True)
+    cov = centred.T @ centred / max(len(features) - 1, 1)
+    _, vectors = torch.linalg.eigh(cov.double())
+    return vectors[:, -1].to(features.dtype)
+
+
+def signed_distance(f_ren: Tensor, f_post: Tensor, direction: Tensor | None = None) -> Tensor:
+    """D = (f_ren - f_post) . v at the feature resolution.
+
+    Args:
+        f_ren, f_post: [h, w, d] features of the render and of the photo.
+        direction: [d] a given PCA direction (the batch variant); None fits one on this pair.
+    Returns:
+        [h, w] signed distance.
+    """
+    assert f_ren.shape == f_post.shape, f"feature maps differ: {tuple(f_ren.shape)} vs {tuple(f_post.shape)}"
+    d = f_ren.shape[-1]
+    v = (
+        direction
+        if direction is not None
+        else principal_direction(torch.cat([f_ren.reshape(-1, d), f_post.reshape(-1, d)]))
+    )
+    return (f_ren - f_post) @ (v / v.norm())
+
+
+def thresholds(dist: Tensor, config: DifferenceConfig) -> tuple[float, float]:
+    """(eps1, eps2) for a signed-distance map [h, w]: eps1 >= median >= eps2."""
+    med = float(dist.median())
+    spread = MAD_TO_SIGMA * float((dist - med).abs().median())
+    half = max(config.k_sigma * spread, config.min_threshold)
+    return med + half, med - half
+
+
+def upsample(dist: Tensor, height: int, width: int) -> Tensor:
+    """Bilinear resize of a map [h, w] to [height, width]."""
+    return F.interpolate(dist[None, None], size=(height, width), mode="bilinear", align_corners=False)[0, 0]
+
+
+def directional_masks(
+    dist: Tensor, height: int, width: int, config: DifferenceConfig
+) -> tuple[Tensor, Tensor]:
+    """M1 = D > eps1 and M2 = D < eps2 at the image size, small components removed. Both [H, W] bool."""
+    if config.smooth_sigma > 0:
+        from scar3d_core.detect.encoders import gaussian_blur
+
+        dist = gaussian_blur(dist[None], config.smooth_sigma)[0]
+    eps1, eps2 = thresholds(dist, config)
+    full = upsample(dist, height, width)
+    min_area = int(config.min_area_fraction * height * width)
+    return remove_small(full > eps1, min_area), remove_small(full < eps2, min_area)
+
+
+def remove_small(mask: Tensor, min_area: int) -> Tensor:
+    """Drop 8-connected components of a bool mask [H, W] with fewer than `min_area` pixels."""
+    if min_area <= 1 or not bool(mask.any()):
+        return mask
+    from scar3d_core.detect.components import label
+
+    labels, count = label(mask)
+    sizes = torch.bincount(labels.reshape(-1), minlength=count + 1)
+    keep = sizes >= min_area
+    keep[0] = False
+    return keep[labels]

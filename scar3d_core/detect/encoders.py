@@ -1,0 +1,96 @@
+"""The weight-free feature encoder and the registry that builds encoders by name.
+
+`LocalStatsEncoder` describes each pixel by local colour and texture statistics at a few scales:
+opponent colour (intensity and two chroma axes) and the local intensity spread, each after a
+Gaussian blur of sigma 1, 2 and 4 feature pixels, on a map at 1/4 of the image size. Blurred
+statistics are what a 3DGS render reproduces well (its fine detail is softer than a photo's,
+floaters are small), while an object that appears or disappears changes them strongly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from scar3d_core.detect.interfaces import FeatureEncoder
+
+GAUSS_RADIUS_SIGMAS = 3.0  # a Gaussian blur kernel extends this many sigmas each side
+SQRT2, SQRT6 = math.sqrt(2.0), math.sqrt(6.0)
+
+
+@dataclass(frozen=True)
+class LocalStatsConfig:
+    """The weight-free encoder."""
+
+    stride: int = 4
+    """Features are computed on the image area-averaged by this factor."""
+    scales: tuple[float, ...] = (1.0, 2.0, 4.0)
+    """Blur sigmas (feature pixels) of the statistics; one group of channels per scale."""
+    texture_weight: float = 1.0
+    """Weight of the local-spread channel relative to the colour channels."""
+
+
+def gaussian_blur(x: Tensor, sigma: float) -> Tensor:
+    """Separable Gaussian blur of a map [C, H, W] with replicate padding."""
+    radius = max(1, int(math.ceil(GAUSS_RADIUS_SIGMAS * sigma)))
+    t = torch.arange(-radius, radius + 1, dtype=x.dtype)
+    k = torch.exp(-0.5 * (t / sigma) ** 2)
+    k = k / k.sum()
+    c = x.shape[0]
+    y = F.pad(x[None], (radius, radius, 0, 0), mode="replicate")
+    y = F.conv2d(y, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
+    y = F.pad(y, (0, 0, radius, radius), mode="replicate")
+    return F.conv2d(y, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)[0]
+
+
+class LocalStatsEncoder:
+    """Multi-scale local colour and texture statistics (no weights)."""
+
+    def __init__(self, config: LocalStatsConfig | None = None) -> None:
+        self.config = config or LocalStatsConfig()
+        self.name = "local-stats"
+
+    def encode(self, image: Tensor) -> Tensor:
+        """image [H, W, 3] in [0, 1] -> features [H / stride, W / stride, 4 * len(scales)]."""
+        cfg = self.config
+        x = image.permute(2, 0, 1).float()
+        h, w = max(1, x.shape[1] // cfg.stride), max(1, x.shape[2] // cfg.stride)
+        x = F.interpolate(x[None], size=(h, w), mode="area")[0]
+        r, g, b = x[0], x[1], x[2]
+        opponent = torch.stack([(r + g + b) / 3.0, (r - g) / SQRT2, (r + g - 2 * b) / SQRT6])
+        channels = []
+        for sigma in cfg.scales:
+            mean = gaussian_blur(opponent, sigma)
+            square = gaussian_blur(opponent[:1] ** 2, sigma)
+            spread = torch.sqrt((square - mean[:1] ** 2).clamp_min(0.0))
+            channels += [mean, cfg.texture_weight * spread]
+        return torch.cat(channels).permute(1, 2, 0).contiguous()
+
+
+ENCODERS = ("local-stats", "efficientnet-lite0", "efficientsam-onnx")
+
+
+def make_encoder(
+    name: str, model_path: str | None = None, layers: tuple[str, ...] | None = None
+) -> FeatureEncoder:
+    """An encoder by name: 'local-stats' (default), 'efficientnet-lite0' (layers optional) or
+    'efficientsam-onnx' (needs `model_path`, the EfficientSAM encoder ONNX file)."""
+    if name == "local-stats":
+        return LocalStatsEncoder()
+    if name == "efficientnet-lite0":
+        from scar3d_core.detect.efficientnet import EfficientNetLiteEncoder
+
+        return EfficientNetLiteEncoder(layers=layers) if layers else EfficientNetLiteEncoder()
+    if name == "efficientsam-onnx":
+        if not model_path:
+            raise ValueError(
+                "the efficientsam-onnx encoder needs the path of an EfficientSAM encoder ONNX file"
+            )
+        from scar3d_core.detect.sam_onnx import EfficientSamOnnxEncoder
+
+        return EfficientSamOnnxEncoder(model_path)
+    raise ValueError(f"unknown feature encoder {name!r}: use one of {', '.join(ENCODERS)}")

@@ -1,0 +1,186 @@
+"""Detection stages on small scenes made here: components, differencing, voting, pruning, regions."""
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from scar3d_core.detect import DetectConfig, detect_changes
+from scar3d_core.detect.components import dilate, erode, label
+from scar3d_core.detect.difference import DifferenceConfig, directional_masks, signed_distance, thresholds
+from scar3d_core.detect.encoders import LocalStatsEncoder, gaussian_blur, make_encoder
+from scar3d_core.detect.interfaces import Segment
+from scar3d_core.detect.regions import cluster
+from scar3d_core.detect.validate import ColorRegionSegmenter, ValidateConfig, filter_segments, snap
+from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
+from scar3d_core.eval.detection import batch_scores, mask_scores
+from scar3d_core.render import rasterize
+from scar3d_core.scene.camera import look_at
+from scar3d_core.scene.gaussians import GaussianModel
+from scar3d_core.scene.random_scene import default_camera, surface_scene
+
+
+def test_label_finds_8_connected_components() -> None:
+    m = torch.zeros(6, 7, dtype=torch.bool)
+    m[0, 0] = m[1, 1] = True  # diagonal neighbours: one component
+    m[4:6, 4:7] = True
+    labels, count = label(m)
+    assert count == 2 and labels[0, 0] == labels[1, 1] != labels[5, 6] and int((labels == 0).sum()) == 42 - 8
+    assert int(dilate(m, 1).sum()) > int(m.sum()) and bool((erode(dilate(m, 1), 1) >= m).all())
+
+
+def test_gaussian_blur_keeps_constants_and_mass() -> None:
+    x = torch.ones(2, 9, 11, dtype=torch.float64)
+    assert torch.allclose(gaussian_blur(x, 1.5), x)
+    delta = torch.zeros(1, 21, 21, dtype=torch.float64)
+    delta[0, 10, 10] = 1.0
+    assert math.isclose(float(gaussian_blur(delta, 2.0).sum()), 1.0, rel_tol=1e-9)
+
+
+def _scene_with_object():  # type: ignore[no-untyped-def]
+    """A room of random splats and a compact opaque cube of splats in front of one wall."""
+    cam = default_camera(96, 72)
+    room = surface_scene(6000, cam, seed=1)
+    g = torch.Generator().manual_seed(0)
+    n = 600
+    world_centre = (cam.world_from_cam.float() @ torch.tensor([0.0, 0.0, 2.0, 1.0]))[:3]  # 2 m ahead
+    means = world_centre + (torch.rand(n, 3, generator=g) - 0.5) * 0.5
+    obj = GaussianModel(
+        means=means,
+        quats=torch.tensor([[1.0, 0, 0, 0]]).repeat(n, 1),
+        log_scales=torch.full((n, 3), math.log(0.03)),
+        opacity_logits=torch.full((n,), 4.0),
+        sh=torch.cat(
+            [torch.full((n, 1, 1), 1.5), torch.full((n, 1, 1), -1.5), torch.full((n, 1, 1), -1.5)], 2
+        ),
+    ).with_sh_degree(room.sh_degree)
+    return cam, room, obj
+
+
+def _views(cam, count: int = 4):  # type: ignore[no-untyped-def]
+    target = (cam.world_from_cam.double() @ torch.tensor([0.0, 0.0, 2.0, 1.0], dtype=torch.float64))[:3]
+    cams = []
+    for k in range(count):
+        angle = math.radians(-12 + 8 * k)
+        offset = torch.tensor([math.sin(angle) * 2.0, 0.0, 2.0 - math.cos(angle) * 2.0], dtype=torch.float64)
+        eye = (cam.world_from_cam.double() @ torch.cat([offset, torch.ones(1, dtype=torch.float64)]))[:3]
+        up = -cam.rotation.double()[1]
+        cams.append(replace(cam, name=f"v{k}.png", cam_from_world=look_at(eye, target, up)))
+    return cams
+
+
+def test_signed_distance_and_thresholds_find_a_change() -> None:
+    cam, room, obj = _scene_with_object()
+    with torch.no_grad():
+        before = rasterize(room, cam).color.clamp(0, 1)
+        after = rasterize(GaussianModel.cat([room, obj]), cam).color.clamp(0, 1)
+    enc = LocalStatsEncoder()
+    dist = signed_distance(enc.encode(before), enc.encode(after))
+    m1, m2 = directional_masks(dist, cam.height, cam.width, DifferenceConfig())
+    truth = (after - before).abs().amax(-1) > 0.2
+    scores = mask_scores((m1 | m2).numpy(), truth.numpy())
+    assert scores.f1 > 0.7, scores
+    # No change: nothing above the floor.
+    same = signed_distance(enc.encode(before), enc.encode(before))
+    e1, e2 = thresholds(same, DifferenceConfig())
+    assert e1 - e2 >= 2 * DifferenceConfig().min_threshold - 1e-9
+    n1, n2 = directional_masks(same, cam.height, cam.width, DifferenceConfig())
+    assert not bool((n1 | n2).any())
+
+
+def test_share_voting_selects_the_masked_object_and_pruning_keeps_it() -> None:
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    cams = _views(cam)
+    values = torch.zeros(len(scene), 1)
+    values[len(room) :] = 1.0
+    from scar3d_core.render import render_values
+
+    masks = [render_values(scene, c, values)[0][..., 0] > 0.5 for c in cams]  # the object's footprint
+    traces = trace_views(scene, cams, masks)
+    votes, seen = aggregate_votes(traces, VotingConfig())
+    selected = torch.nonzero(votes > VotingConfig().threshold).squeeze(1)
+    is_obj = selected >= len(room)
+    assert float(is_obj.float().mean()) > 0.8 and int(is_obj.sum()) > 0.5 * len(obj)
+    keep, n_out, n_valid = prune(selected, traces, masks, scene.opacities.double(), PruneConfig())
+    assert float(keep[is_obj].float().mean()) > 0.9
+    # A mask on one view only: the vote is diluted by the views that see the object outside it.
+    lone = [masks[0]] + [torch.zeros_like(m) for m in masks[1:]]
+    votes_lone, _ = aggregate_votes(trace_views(scene, cams, lone), VotingConfig())
+    assert float(votes_lone[len(room) :].mean()) < 0.5 * float(votes[len(room) :].mean())
+    with pytest.raises(ValueError, match="unknown vote weighting"):
+        aggregate_votes(traces, VotingConfig(weighting="magic"))
+
+
+def test_detection_labels_a_removal_and_an_addition() -> None:
+    cam, room, obj = _scene_with_object()
+    cams = _views(cam)
+    with_obj = GaussianModel.cat([room, obj])
+    with torch.no_grad():
+        photos_removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+        photos_added = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
+    removal = detect_changes(with_obj, list(zip(cams, photos_removed, strict=True)), DetectConfig())
+    addition = detect_changes(room, list(zip(cams, photos_added, strict=True)), DetectConfig())
+    assert removal.objects and all(o.label == "removal" for o in removal.objects), [
+        (o.label, o.gaussians, o.box_min, o.box_max) for o in removal.objects
+    ]
+    assert addition.objects and all(o.label == "addition" for o in addition.objects), addition.objects
+    values = torch.zeros(len(with_obj), 1)
+    values[len(room) :] = 1.0
+    from scar3d_core.render import render_values
+
+    for k, c in enumerate(cams):
+        truth = (render_values(with_obj, c, values)[0][..., 0] > 0.5).numpy()
+        assert mask_scores(removal.views[k].removal.numpy(), truth).f1 > 0.7
+        assert mask_scores(addition.views[k].addition.numpy(), truth).f1 > 0.6
+        assert not bool(removal.views[k].addition.any())
+    # No change at all: no objects, empty masks.
+    with torch.no_grad():
+        same = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    none = detect_changes(room, list(zip(cams, same, strict=True)), DetectConfig())
+    assert not none.objects and all(not bool(v.change.any()) for v in none.views)
+
+
+def test_cluster_splits_distant_groups() -> None:
+    pts = torch.cat([torch.rand(50, 3) * 0.1, torch.rand(40, 3) * 0.1 + 5.0])
+    labels = cluster(pts, 0.05)
+    assert (
+        len(set(labels[:50].tolist())) == 1
+        and len(set(labels[50:].tolist())) == 1
+        and labels[0] != labels[-1]
+    )
+
+
+def test_validation_snaps_a_rough_component_to_the_segment() -> None:
+    image = torch.zeros(40, 50, 3)
+    image[10:30, 15:35] = torch.tensor([0.9, 0.1, 0.1])
+    rough = torch.zeros(40, 50, dtype=torch.bool)
+    rough[12:26, 18:38] = True  # misaligned by a few pixels
+    snapped = snap(rough, image, ColorRegionSegmenter(), ValidateConfig(min_area=20))
+    truth = (image[..., 0] > 0.5).numpy()
+    assert mask_scores(snapped.numpy(), truth).iou > 0.9 > 0.6 > mask_scores(rough.numpy(), truth).iou
+    weak = Segment(torch.ones(40, 50, dtype=torch.bool), 0.5, 1.0)
+    small = Segment(torch.zeros(40, 50, dtype=torch.bool), 0.9, 0.95)
+    assert filter_segments([weak, small], ValidateConfig()) == []
+
+
+def test_scores_follow_the_paper_definitions() -> None:
+    pred = np.zeros((4, 4), bool)
+    truth = np.zeros((4, 4), bool)
+    pred[0, :2] = True
+    truth[0, 1:3] = True
+    s = mask_scores(pred, truth)
+    assert (s.precision, s.recall, s.iou) == (0.5, 0.5, 1 / 3)
+    empty = np.zeros((4, 4), bool)
+    b = batch_scores([pred, empty], [empty, empty], [truth, empty], [empty, empty])
+    assert b.views == 1 and b.f1 == 0.5 and b.label_accuracy == 1.0
+
+
+def test_encoder_registry_names() -> None:
+    assert make_encoder("local-stats").name == "local-stats"
+    with pytest.raises(ValueError, match="unknown feature encoder"):
+        make_encoder("nope")
+    with pytest.raises(ValueError, match="needs the path"):
+        make_encoder("efficientsam-onnx")
