@@ -237,6 +237,8 @@ def _direction_by_depth(model: GaussianModel, results: list[ViewResult], masks: 
                         depths: list[Tensor], regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
     """Relabel regions: a removed object rendered in the baseline stands in front of its surroundings;
     behind an added one the baseline shows background continuous with them."""
+    if not regions:
+        return
     values = torch.zeros(len(model), len(regions), dtype=model.dtype)
     for r, region in enumerate(regions):
         values[region.members, r] = 1.0

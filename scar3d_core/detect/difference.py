@@ -85,7 +85,7 @@ def directional_masks(
 ) -> tuple[Tensor, Tensor]:
     """M1 = D > eps1 and M2 = D < eps2 at the image size, small components removed. Both [H, W] bool."""
     if config.smooth_sigma > 0:
-        from scar3d_core.detect.encoders import gaussian_blur
+        from scar3d_core.imageops import gaussian_blur
 
         dist = gaussian_blur(dist[None], config.smooth_sigma)[0]
     eps1, eps2 = thresholds(dist, config)

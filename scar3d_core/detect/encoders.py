@@ -17,8 +17,8 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from scar3d_core.detect.interfaces import FeatureEncoder
+from scar3d_core.imageops import gaussian_blur
 
-GAUSS_RADIUS_SIGMAS = 3.0  # a Gaussian blur kernel extends this many sigmas each side
 SQRT2, SQRT6 = math.sqrt(2.0), math.sqrt(6.0)
 
 
@@ -32,19 +32,6 @@ class LocalStatsConfig:
     """Blur sigmas (feature pixels) of the statistics; one group of channels per scale."""
     texture_weight: float = 1.0
     """Weight of the local-spread channel relative to the colour channels."""
-
-
-def gaussian_blur(x: Tensor, sigma: float) -> Tensor:
-    """Separable Gaussian blur of a map [C, H, W] with replicate padding."""
-    radius = max(1, int(math.ceil(GAUSS_RADIUS_SIGMAS * sigma)))
-    t = torch.arange(-radius, radius + 1, dtype=x.dtype)
-    k = torch.exp(-0.5 * (t / sigma) ** 2)
-    k = k / k.sum()
-    c = x.shape[0]
-    y = F.pad(x[None], (radius, radius, 0, 0), mode="replicate")
-    y = F.conv2d(y, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
-    y = F.pad(y, (0, 0, radius, radius), mode="replicate")
-    return F.conv2d(y, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)[0]
 
 
 class LocalStatsEncoder:

@@ -19,8 +19,8 @@ import torch
 from torch import Tensor
 
 from scar3d_core.detect.components import label
-from scar3d_core.detect.encoders import gaussian_blur
 from scar3d_core.detect.interfaces import Segment, Segmenter
+from scar3d_core.imageops import gaussian_blur
 
 
 @dataclass(frozen=True)

@@ -35,7 +35,7 @@ Progress = Callable[[str, float], None]
 """progress(stage, fraction of the batch done)"""
 
 REGISTERED, FAILED = "registered", "failed"
-LAPLACIAN = np.array([[0.0, 1.0, 0.0], [1.0, -4.0, 1.0], [0.0, 1.0, 0.0]])
+BLUR_FINE_SIGMA, BLUR_MID_SIGMA = 1.0, 2.0  # pixels: the two bands of the detail ratio (`sharpness`)
 
 
 @dataclass(frozen=True)
@@ -60,15 +60,15 @@ class LocalizeConfig:
     """... and for photometric refinement (the pose does not depend on the image size)."""
     blank_std: float = 0.01
     """A photo whose grey levels vary less than this (std, [0, 1] units) is blank."""
-    min_sharpness_ratio: float = 0.15
-    """A photo whose Laplacian energy, at the baseline's resolution, is below this fraction of the
-    baseline images' median is too blurred to difference against the render."""
+    min_sharpness_ratio: float = 0.35
+    """A photo whose detail ratio (`sharpness`), at the baseline's resolution, is below this
+    fraction of the baseline images' median is too blurred to difference against the render."""
     min_features: int = 100
     """Fewer SIFT features: the photo lacks texture (blank, dark, blurred)."""
     min_matches: int = 30
     """2D-3D correspondences needed before estimating a pose."""
-    min_inliers: int = 30
-    """RANSAC inliers needed to accept a pose."""
+    min_inliers: int = 20
+    """RANSAC inliers needed to accept a pose (a photo of another place gets about 5)."""
     min_inlier_ratio: float = 0.15
     """... and the share of correspondences they must be."""
     ransac_max_error: float = 4.0
@@ -195,7 +195,7 @@ class _Context:
 
     @property
     def baseline_sharpness(self) -> float:
-        """Median Laplacian energy of (up to 8 of) the baseline images."""
+        """Median detail ratio of (up to 8 of) the baseline images."""
         if self._sharpness is None:
             names = self.index.names[:: max(len(self.index.names) // 8, 1)][:8]
             self._sharpness = float(
@@ -205,10 +205,15 @@ class _Context:
 
 
 def sharpness(image: Tensor) -> float:
-    """Mean squared Laplacian of the grey image [H, W, 3]: high-frequency energy."""
-    gray = (image[..., 0] * 0.299 + image[..., 1] * 0.587 + image[..., 2] * 0.114).double()
-    lap = torch.nn.functional.conv2d(gray[None, None], torch.from_numpy(LAPLACIAN)[None, None])
-    return float((lap**2).mean())
+    """Fine-to-mid detail ratio of the grey image [H, W, 3]: energy of (I - blur_1 I) over energy of
+    (blur_1 I - blur_2 I) (Gaussian blurs of sigma 1 and 2 px). The spectrum's slope, not its level:
+    a low-texture but sharp photo scores like a textured one (about 1-2 on sharp 320x240 photos),
+    a blurred one falls well below (0.2-0.35 after a 5x5 box blur)."""
+    from scar3d_core.imageops import gaussian_blur
+
+    gray = (image[..., 0] * 0.299 + image[..., 1] * 0.587 + image[..., 2] * 0.114).double()[None]
+    fine, mid = gaussian_blur(gray, BLUR_FINE_SIGMA), gaussian_blur(gray, BLUR_MID_SIGMA)
+    return float(((gray - fine) ** 2).mean() / ((fine - mid) ** 2).mean().clamp_min(1e-12))
 
 
 def _load(source: ImageInput) -> Tensor:

@@ -10,12 +10,13 @@ import torch
 from scar3d_core.detect import DetectConfig, detect_changes
 from scar3d_core.detect.components import dilate, erode, label
 from scar3d_core.detect.difference import DifferenceConfig, directional_masks, signed_distance, thresholds
-from scar3d_core.detect.encoders import LocalStatsEncoder, gaussian_blur, make_encoder
+from scar3d_core.detect.encoders import LocalStatsEncoder, make_encoder
 from scar3d_core.detect.interfaces import Segment
 from scar3d_core.detect.regions import cluster
 from scar3d_core.detect.validate import ColorRegionSegmenter, ValidateConfig, filter_segments, snap
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.eval.detection import batch_scores, mask_scores
+from scar3d_core.imageops import gaussian_blur
 from scar3d_core.render import rasterize
 from scar3d_core.scene.camera import look_at
 from scar3d_core.scene.gaussians import GaussianModel
