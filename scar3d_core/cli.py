@@ -409,5 +409,32 @@ def detect(
     typer.echo(f"{len(result.objects)} change objects; {timing}; wrote {path}")
 
 
+@app.command("eval")
+def eval_suite(
+    suite: Annotated[str, typer.Option(help="Synthetic suite: standard or smoke.")] = "standard",
+    work: Annotated[
+        Path, typer.Option(help="Work folder: suite/, bundles/<room>/ (reused when present).")
+    ] = Path("eval_work"),
+    rows: Annotated[
+        str, typer.Option(help="Comma-separated rows: pixel, ssim, 2d, 3d, full.")
+    ] = "pixel,ssim,2d,3d,full",
+    scenarios: Annotated[str | None, typer.Option(help="Only these scenarios (comma-separated).")] = None,
+    minutes: Annotated[float, typer.Option(help="Training cap of baselines built here.")] = 10.0,
+    out: Annotated[
+        Path | None, typer.Option(help="Markdown results file to write (e.g. docs/results.md).")
+    ] = None,
+) -> None:
+    """Run registration and detection on a synthetic suite and score every method row."""
+    from scar3d_core.eval.suite import evaluate_suite, markdown, write_results
+
+    try:
+        result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()), minutes,
+                                scenarios.split(",") if scenarios else None, progress=typer.echo)  # fmt: skip
+    except (Scar3dError, ValueError) as exc:
+        raise _fail(exc) from exc
+    write_results(result, work / "results.json", out)
+    typer.echo(markdown(result))
+
+
 if __name__ == "__main__":
     app()

@@ -28,6 +28,7 @@ from torch import Tensor
 from scar3d_core.detect.components import dilate, label
 from scar3d_core.detect.difference import (
     DifferenceConfig,
+    baseline_mask,
     directional_masks,
     principal_direction,
     signed_distance,
@@ -78,7 +79,8 @@ class DetectConfig:
     ring_width: int = 6
     """'depth': width in pixels of the ring around a mask component."""
     stage: str = "full"
-    """'full'; or an ablation: '2d' (the per-view masks M only) or '3d' (voting without pruning)."""
+    """'full'; or a comparison row: '3d' (voting without pruning), '2d' (the masks M only, the
+    paper's Feature-Diff), 'pixel' (Pixel-Diff) or 'ssim' (SSIM-Diff)."""
     raster: RasterConfig = field(default_factory=lambda: RasterConfig(backend="cpu"))
     """Rendering settings."""
 
@@ -185,12 +187,16 @@ def detect_changes(
     seconds["difference"] = time.perf_counter() - t0
     results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren)
                for (cam, _), m, a, b, ren in zip(views, masks, m1s, m2s, renders, strict=True)]  # fmt: skip
-    if cfg.stage == "2d":
-        for r, m in zip(results, masks, strict=True):
-            r.addition = m.clone()
+    if cfg.stage in ("2d", "pixel", "ssim"):
+        for r, m, (_, photo) in zip(results, masks, views, strict=True):
+            r.addition = (
+                m.clone()
+                if cfg.stage == "2d"
+                else baseline_mask(r.render, photo.float(), cfg.stage, cfg.difference)
+            )
         return DetectionResult(results, [], [], seconds)
     if cfg.stage not in ("full", "3d"):
-        raise ValueError(f"unknown detection stage {cfg.stage!r}: use 'full', '3d' or '2d'")
+        raise ValueError(f"unknown detection stage {cfg.stage!r}: use 'full', '3d', '2d', 'pixel' or 'ssim'")
 
     report("voting", 0.5)
     t0 = time.perf_counter()

@@ -30,7 +30,7 @@ class DifferenceConfig:
 
     pca: str = "pair"
     """'pair': one PCA direction per render/photo pair (paper); 'batch': one over all views (code)."""
-    k_sigma: float = 5.0
+    k_sigma: float = 4.0
     """Thresholds lie this many robust standard deviations of D from its median."""
     min_threshold: float = 0.06
     """... and at least this far from it (feature units; the default encoder's are colour units)."""
@@ -105,3 +105,19 @@ def remove_small(mask: Tensor, min_area: int) -> Tensor:
     keep = sizes >= min_area
     keep[0] = False
     return keep[labels]
+
+
+def baseline_mask(render: Tensor, photo: Tensor, kind: str, config: DifferenceConfig) -> Tensor:
+    """The paper's comparison rows: 'pixel' (mean absolute colour difference) or 'ssim' (1 - SSIM map)
+    between render and photo [H, W, 3], thresholded one-sided with the same automatic rule. -> [H, W] bool."""
+    if kind == "pixel":
+        diff = (render - photo).abs().mean(-1)
+    elif kind == "ssim":
+        from scar3d_core.eval.metrics import ssim_map
+
+        diff = 1.0 - ssim_map(render, photo)
+    else:
+        raise ValueError(f"unknown baseline difference {kind!r}: use 'pixel' or 'ssim'")
+    eps1, _ = thresholds(diff, config)
+    h, w = diff.shape
+    return remove_small(diff > eps1, int(config.min_area_fraction * h * w))

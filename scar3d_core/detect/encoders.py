@@ -1,8 +1,10 @@
 """The weight-free feature encoder and the registry that builds encoders by name.
 
-`LocalStatsEncoder` describes each pixel by local colour and texture statistics at a few scales:
-opponent colour (intensity and two chroma axes) and the local intensity spread, each after a
-Gaussian blur of sigma 1, 2 and 4 feature pixels, on a map at 1/4 of the image size. Blurred
+`LocalStatsEncoder` describes each pixel by local colour (and optionally texture) statistics at a
+few scales: opponent colour (intensity and two chroma axes) and the local intensity spread, each
+after a Gaussian blur of sigma 1 and 2 feature pixels, on a map at 1/4 of the image size. On the
+generated rooms colour alone at sigma 1, 2 gave the best 2D F1 (0.35 over six scenarios, against
+0.26 with the spread channel and sigma 4 added, 0.09-0.25 with EfficientNet-Lite0 stages). Blurred
 statistics are what a 3DGS render reproduces well (its fine detail is softer than a photo's,
 floaters are small), while an object that appears or disappears changes them strongly.
 """
@@ -28,10 +30,11 @@ class LocalStatsConfig:
 
     stride: int = 4
     """Features are computed on the image area-averaged by this factor."""
-    scales: tuple[float, ...] = (1.0, 2.0, 4.0)
+    scales: tuple[float, ...] = (1.0, 2.0)
     """Blur sigmas (feature pixels) of the statistics; one group of channels per scale."""
-    texture_weight: float = 1.0
-    """Weight of the local-spread channel relative to the colour channels."""
+    texture_weight: float = 0.0
+    """Weight of the local-spread channel relative to the colour channels (0: colour only; the
+    soft CPU-trained renders differ from photos in texture far more than in colour)."""
 
 
 class LocalStatsEncoder:
@@ -42,7 +45,7 @@ class LocalStatsEncoder:
         self.name = "local-stats"
 
     def encode(self, image: Tensor) -> Tensor:
-        """image [H, W, 3] in [0, 1] -> features [H / stride, W / stride, 4 * len(scales)]."""
+        """image [H, W, 3] in [0, 1] -> features [H / stride, W / stride, (3 or 4) * len(scales)]."""
         cfg = self.config
         x = image.permute(2, 0, 1).float()
         h, w = max(1, x.shape[1] // cfg.stride), max(1, x.shape[2] // cfg.stride)
@@ -54,7 +57,7 @@ class LocalStatsEncoder:
             mean = gaussian_blur(opponent, sigma)
             square = gaussian_blur(opponent[:1] ** 2, sigma)
             spread = torch.sqrt((square - mean[:1] ** 2).clamp_min(0.0))
-            channels += [mean, cfg.texture_weight * spread]
+            channels += [mean, cfg.texture_weight * spread] if cfg.texture_weight > 0 else [mean]
         return torch.cat(channels).permute(1, 2, 0).contiguous()
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
+from PIL import Image
 from typer.testing import CliRunner
 
 from scar3d_core.cli import app
@@ -165,3 +166,22 @@ def test_cli_register_writes_registrations_and_errors(site, tmp_path: Path) -> N
     assert data["errors"]["registered"] == 4 and "median rotation error" in result.output
     missing = CliRunner().invoke(app, ["register", str(tmp_path / "nope"), str(tmp_path), "--out", str(out)])
     assert missing.exit_code == 2 and "no such bundle" in missing.output
+
+
+def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    scene, bundle, _ = site
+    out = tmp_path / "result"
+    args = ["detect", str(bundle.root), str(scene.root / "post" / "images"), "--out", str(out)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    doc = json.loads((out / "result.json").read_text())
+    assert doc["format"] == "scar3d-change-result" and len(doc["views"]) == 4
+    for view in doc["views"]:
+        assert view["status"] == "registered" and set(view["masks"]) == {"change", "addition", "removal"}
+        for rel in view["masks"].values():
+            mask = np.array(Image.open(out / rel))
+            assert mask.shape == (240, 320) and set(np.unique(mask)) <= {0, 255}
+    for obj in doc["objects"]:
+        assert obj["label"] in ("addition", "removal") and len(obj["box_min"]) == 3 and obj["views"]
+    again = CliRunner().invoke(app, args)
+    assert again.exit_code == 2 and "already exists" in again.output

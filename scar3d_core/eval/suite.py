@@ -1,0 +1,156 @@
+"""`scar3d eval --suite standard`: the whole chain on a synthetic suite, scored like the paper.
+
+Per room one baseline is built (or reused from `work/bundles/<room>`); per scenario its post views
+are registered once and detection runs for every requested row on the same registrations:
+Pixel-Diff ('pixel'), SSIM-Diff ('ssim'), Feature-Diff ('2d': our signed-distance masks alone),
+3D-Diff ('3d': voting without pruning) and the full method ('full'). Scores per scenario, per
+change type x object count, and means; label accuracy over changed pixels found; seconds per stage.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from scar3d_core.detect import DetectConfig, detect_changes
+from scar3d_core.eval.detection import batch_scores
+from scar3d_core.scene.bundle import load_bundle
+from scar3d_core.scene.imageio import load_image
+from scar3d_core.synthetic import generate_scenario, get_suite
+
+ROWS = {
+    "pixel": "Pixel-Diff",
+    "ssim": "SSIM-Diff",
+    "2d": "Feature-Diff",
+    "3d": "3D-Diff",
+    "full": "SCaR-3D (ours)",
+}
+PAPER = {  # synthetic CCS3D averages (F1, IoU), ALGORITHM.md "Evaluation"
+    "pixel": (0.318, 0.198), "2d": (0.450, 0.343), "full": (0.724, 0.650),
+}  # fmt: skip
+
+
+def _mask(path: Path) -> np.ndarray:
+    return np.array(Image.open(path)) > 0
+
+
+def evaluate_suite(
+    suite: str,
+    work: Path,
+    rows: tuple[str, ...] = ("pixel", "ssim", "2d", "3d", "full"),
+    minutes: float | None = 10.0,
+    scenarios: list[str] | None = None,
+    config: DetectConfig | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Run and score; returns {'scenarios': {name: {row: scores}}, 'means': {row: scores}, ...}."""
+    from scar3d_core.pipeline import BaselineConfig, build_baseline, register_batch
+    from scar3d_core.train import TrainConfig
+
+    say = progress or (lambda text: None)
+    cfg = config or DetectConfig()
+    configs = get_suite(suite)
+    names = [n for n in configs if scenarios is None or n in scenarios]
+    out: dict[str, Any] = {"suite": suite, "rows": list(rows), "scenarios": {}}
+    for name in names:
+        folder = work / "suite" / name
+        if not (folder / "changes.json").exists():
+            say(f"{name}: generating")
+            generate_scenario(folder, configs[name])
+        room = name.split("_")[0]
+        bundle_dir = work / "bundles" / room
+        if not (bundle_dir / "manifest.json").exists():
+            say(f"{room}: building the baseline")
+            train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes)
+            build_baseline(folder / "pre" / "images", bundle_dir, BaselineConfig(train=train), site=room)
+        bundle = load_bundle(bundle_dir)
+        t0 = time.perf_counter()
+        regs = register_batch(bundle_dir, folder / "post" / "images")
+        reg_seconds = time.perf_counter() - t0
+        good = [r for r in regs if r.registered and r.camera is not None]
+        views = [(r.camera, load_image(folder / "post" / "images" / r.name)) for r in good]
+        gt_add = [_mask(folder / "post" / "masks" / f"{Path(r.name).stem}_addition.png") for r in good]
+        gt_rem = [_mask(folder / "post" / "masks" / f"{Path(r.name).stem}_removal.png") for r in good]
+        entry: dict[str, Any] = {
+            "registered": len(good),
+            "photos": len(regs),
+            "register_seconds": reg_seconds,
+        }
+        for row in rows:
+            t0 = time.perf_counter()
+            result = detect_changes(bundle.model, views, replace(cfg, stage=row)) if views else None  # type: ignore[arg-type]
+            seconds = time.perf_counter() - t0
+            if result is None:
+                entry[row] = {"f1": 0.0, "iou": 0.0, "precision": 0.0, "recall": 0.0, "seconds": 0.0}
+                continue
+            pa = [v.addition.numpy() for v in result.views]
+            pr = [v.removal.numpy() for v in result.views]
+            s: dict[str, Any] = dict(batch_scores(pa, pr, gt_add, gt_rem).to_dict())
+            s["seconds"] = seconds
+            s["stages"] = {k: round(v, 2) for k, v in result.seconds.items()}
+            s["objects"] = [o.to_dict() for o in result.objects]
+            entry[row] = s
+            say(
+                f"{name} {row}: F1 {s['f1']:.3f} IoU {s['iou']:.3f} "
+                f"labels {s['label_accuracy']:.2f} ({seconds:.0f} s)"
+            )
+        out["scenarios"][name] = entry
+    out["means"] = {row: _mean([e[row] for e in out["scenarios"].values()]) for row in rows}
+    out["single"] = {
+        row: _mean([e[row] for n, e in out["scenarios"].items() if n.endswith("1")]) for row in rows
+    }
+    cells: dict[str, dict[str, Any]] = {}
+    for n, e in out["scenarios"].items():
+        kind = n.split("_", 1)[1]
+        cells[kind] = {row: e[row] for row in rows}
+    out["cells"] = cells
+    return out
+
+
+def _mean(items: list[dict[str, Any]]) -> dict[str, float]:
+    keys = ("precision", "recall", "f1", "iou", "label_accuracy", "seconds")
+    return {
+        k: float(np.nanmean([i.get(k, float("nan")) for i in items])) if items else float("nan") for k in keys
+    }
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """The results table (means beside the paper's, then per type x count)."""
+    rows = result["rows"]
+    lines = [
+        "| method | F1 | IoU | precision | recall | single-object F1 | labels | s / batch | paper F1 / IoU |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row in rows:
+        m, s = result["means"][row], result["single"][row]
+        paper = PAPER.get(row)
+        lines.append(
+            f"| {ROWS[row]} | {m['f1']:.3f} | {m['iou']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | "
+            f"{s['f1']:.3f} | {m['label_accuracy']:.2f} | {m['seconds']:.0f} | "
+            + (f"{paper[0]:.3f} / {paper[1]:.3f} |" if paper else "- |")
+        )
+    lines += ["", "Per scenario (change type x object count), F1 / IoU:", "",
+              "| scenario | registered | " + " | ".join(ROWS[r] for r in rows) + " |",
+              "|---|---|" + "---|" * len(rows)]  # fmt: skip
+    for name, e in result["scenarios"].items():
+        cells = " | ".join(f"{e[r]['f1']:.2f} / {e[r]['iou']:.2f}" for r in rows)
+        lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_results(result: dict[str, Any], json_path: Path, md_path: Path | None) -> None:
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(result, indent=1, default=float))
+    if md_path is not None:
+        md_path.write_text(
+            "# Change detection results (`scar3d eval --suite standard`)\n\n"
+            "Generated by the command; the paper's figures are its synthetic CCS3D averages "
+            "(ALGORITHM.md, Evaluation) -- other scenes, for orientation only.\n\n" + markdown(result)
+        )
