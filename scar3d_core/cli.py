@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Annotated
@@ -195,22 +196,33 @@ def synth(
 
 
 class _Bar:
-    """A progress bar on stderr fed with (stage, fraction) callbacks."""
+    """Progress on stderr fed with (stage, fraction) callbacks: a bar on a terminal; otherwise (logs,
+    pipes) one line per tenth of the work or change of major stage, not one per update."""
 
     def __init__(self, label: str) -> None:
-        self.bar = typer.progressbar(length=1000, label=label, file=None)
+        self.tty = sys.stderr.isatty()
         self.done = 0
-        self.bar.__enter__()
+        self.last_line: tuple[str, int] = ("", -1)
+        self.bar = typer.progressbar(length=1000, label=label, file=None) if self.tty else None
+        if self.bar is not None:
+            self.bar.__enter__()
 
     def __call__(self, stage: str, fraction: float) -> None:
         target = int(1000 * min(max(fraction, 0.0), 1.0))
+        if self.bar is None:
+            key = (stage.split(":")[0], target // 100)
+            if key != self.last_line:
+                self.last_line = key
+                typer.echo(f"[{target / 10:5.1f}%] {stage}", err=True)
+            return
         self.bar.label = stage[:48].ljust(48)
         if target > self.done:
             self.bar.update(target - self.done)
             self.done = target
 
     def close(self) -> None:
-        self.bar.__exit__(None, None, None)
+        if self.bar is not None:
+            self.bar.__exit__(None, None, None)
 
 
 @baseline_app.command("build")
