@@ -179,7 +179,7 @@ def detect_changes(
         raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
     m1s, m2s = [], []
     for (cam, _), (f_ren, f_post) in zip(views, features, strict=True):
-        dist = signed_distance(f_ren, f_post, direction)
+        dist = signed_distance(f_ren, f_post, direction, cfg.difference.projection)
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)

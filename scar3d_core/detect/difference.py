@@ -2,7 +2,9 @@
 
 For a pair, the features of both images are pooled, centred, and their first principal
 direction v is found; D(p) = (f_ren(p) - f_post(p)) . v / |v|. The signed distance is computed
-at the feature resolution and the scalar map upsampled. Two directional masks follow:
+at the feature resolution and the scalar map upsampled (`projection="norm"` uses the full length of the
+feature difference, signed by that projection, so a change orthogonal to v is not lost). Two
+directional masks follow:
 M1 = D > eps1 and M2 = D < eps2. The sign of v is arbitrary; which mask holds additions is
 decided later (section 4), per change region.
 
@@ -30,6 +32,12 @@ class DifferenceConfig:
 
     pca: str = "pair"
     """'pair': one PCA direction per render/photo pair (paper); 'batch': one over all views (code)."""
+    projection: str = "pca"
+    """'pca': D is the difference projected on the features' first principal direction (paper);
+    'norm': the length of the difference, signed by that projection. A change orthogonal to the
+    direction -- a purple ball on a grey shelf in a scene that varies mostly in brightness -- is
+    invisible to the projection. 2D F1 over eight scenarios: 'pca' 0.31, 'norm' 0.35; not yet
+    measured through the full chain on the whole suite, so not the default."""
     k_sigma: float = 4.0
     """Thresholds lie this many robust standard deviations of D from its median."""
     min_threshold: float = 0.06
@@ -48,7 +56,9 @@ def principal_direction(features: Tensor) -> Tensor:
     return vectors[:, -1].to(features.dtype)
 
 
-def signed_distance(f_ren: Tensor, f_post: Tensor, direction: Tensor | None = None) -> Tensor:
+def signed_distance(
+    f_ren: Tensor, f_post: Tensor, direction: Tensor | None = None, projection: str = "pca"
+) -> Tensor:
     """D = (f_ren - f_post) . v at the feature resolution.
 
     Args:
@@ -64,7 +74,13 @@ def signed_distance(f_ren: Tensor, f_post: Tensor, direction: Tensor | None = No
         if direction is not None
         else principal_direction(torch.cat([f_ren.reshape(-1, d), f_post.reshape(-1, d)]))
     )
-    return (f_ren - f_post) @ (v / v.norm())
+    diff = f_ren - f_post
+    along = diff @ (v / v.norm())
+    if projection == "pca":
+        return along
+    if projection == "norm":
+        return torch.where(along >= 0, 1.0, -1.0) * diff.norm(dim=-1)
+    raise ValueError(f"unknown projection {projection!r}: use 'pca' or 'norm'")
 
 
 def thresholds(dist: Tensor, config: DifferenceConfig) -> tuple[float, float]:

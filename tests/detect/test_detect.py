@@ -185,3 +185,19 @@ def test_encoder_registry_names() -> None:
         make_encoder("nope")
     with pytest.raises(ValueError, match="needs the path"):
         make_encoder("efficientsam-onnx")
+
+
+def test_norm_projection_sees_a_change_orthogonal_to_the_principal_direction() -> None:
+    g = torch.Generator().manual_seed(0)
+    f_ren = torch.zeros(8, 8, 2)
+    f_ren[..., 0] = torch.rand(8, 8, generator=g) * 4.0  # the scene varies along axis 0
+    f_post = f_ren.clone()
+    f_post[2:4, 2:4, 1] += 1.0  # the change is along axis 1 only
+    along = signed_distance(f_ren, f_post, projection="pca")
+    norm = signed_distance(f_ren, f_post, projection="norm")
+    assert float(along[2:4, 2:4].abs().max()) < 0.2
+    assert torch.allclose(norm[2:4, 2:4].abs(), torch.ones(2, 2), atol=1e-5) and float(
+        norm.abs().sum()
+    ) == pytest.approx(4.0, abs=1e-4)
+    with pytest.raises(ValueError, match="unknown projection"):
+        signed_distance(f_ren, f_post, projection="magic")
