@@ -308,21 +308,37 @@ def baseline_eval(
     typer.echo(f"{result['views']} views: PSNR {result['psnr']:.2f} dB, SSIM {result['ssim']:.3f}")
 
 
+IntrinsicsOption = Annotated[
+    Path | None, typer.Option(help="cameras.json with the photos' intrinsics (poses are ignored).")
+]
+PriorsOption = Annotated[
+    Path | None, typer.Option(help="cameras.json with approximate poses in the baseline's frame.")
+]
+CacheDirOption = Annotated[
+    Path | None, typer.Option(help="Cache of feature indexes for bundles that carry none.")
+]
+
+
+def _camera_inputs(
+    intrinsics: Path | None, priors: Path | None
+) -> tuple[dict[str, Camera] | None, dict[str, torch.Tensor] | None]:
+    """The photos' intrinsics and pose priors (by file stem) from the optional cameras.json files."""
+    from scar3d_core.pipeline import read_cameras_json
+
+    given = read_cameras_json(intrinsics) if intrinsics else None
+    poses = {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
+    return given, poses
+
+
 @app.command()
 def register(
     bundle: Annotated[Path, typer.Argument(help="The site's baseline bundle (a version folder).")],
     images: Annotated[Path, typer.Argument(help="Folder of new photos (PNG/JPEG).")],
     out: Annotated[Path, typer.Option(help="JSON file to write the registrations to.")],
-    intrinsics: Annotated[
-        Path | None, typer.Option(help="cameras.json with the photos' intrinsics (poses are ignored).")
-    ] = None,
-    priors: Annotated[
-        Path | None, typer.Option(help="cameras.json with approximate poses in the baseline's frame.")
-    ] = None,
+    intrinsics: IntrinsicsOption = None,
+    priors: PriorsOption = None,
     refine: Annotated[bool, typer.Option(help="Refine poses photometrically against the render.")] = True,
-    cache_dir: Annotated[
-        Path | None, typer.Option(help="Cache of feature indexes for bundles that carry none.")
-    ] = None,
+    cache_dir: CacheDirOption = None,
     ground_truth: Annotated[
         Path | None,
         typer.Option(help="cameras.json of true poses (any frame; lists baseline views): print errors."),
@@ -339,8 +355,7 @@ def register(
     cfg = replace(cfg, refine=replace(cfg.refine, enabled=refine))
     bar = _Bar("register")
     try:
-        given = read_cameras_json(intrinsics) if intrinsics else None
-        prior_poses = {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
+        given, prior_poses = _camera_inputs(intrinsics, priors)
         regs = register_batch(bundle, images, cfg, given, prior_poses, progress=bar)
         bar.close()
         result: dict[str, object] = {"bundle": str(bundle), "registrations": [r.to_dict() for r in regs]}
@@ -373,12 +388,8 @@ def detect(
     bundle: Annotated[Path, typer.Argument(help="The site's baseline bundle (a version folder).")],
     images: Annotated[Path, typer.Argument(help="Folder of new photos (PNG/JPEG) of the site.")],
     out: Annotated[Path, typer.Option(help="Result folder to create (result.json, views/<name>/*.png).")],
-    intrinsics: Annotated[
-        Path | None, typer.Option(help="cameras.json with the photos' intrinsics (poses are ignored).")
-    ] = None,
-    priors: Annotated[
-        Path | None, typer.Option(help="cameras.json with approximate poses in the baseline's frame.")
-    ] = None,
+    intrinsics: IntrinsicsOption = None,
+    priors: PriorsOption = None,
     encoder: Annotated[
         str, typer.Option(help="Feature encoder: local-stats, efficientnet-lite0, efficientsam-onnx.")
     ] = "local-stats",
@@ -386,15 +397,13 @@ def detect(
     stage: Annotated[
         str, typer.Option(help="full, or an ablation: 3d (no pruning), 2d (masks only).")
     ] = "full",
-    cache_dir: Annotated[
-        Path | None, typer.Option(help="Cache of feature indexes for bundles that carry none.")
-    ] = None,
+    cache_dir: CacheDirOption = None,
 ) -> None:
     """Register new photos, find added and removed objects, write per-view masks and change objects."""
     from dataclasses import replace
 
     from scar3d_core.detect import DetectConfig
-    from scar3d_core.pipeline import detect_batch, read_cameras_json
+    from scar3d_core.pipeline import detect_batch
     from scar3d_core.sfm.localize import LocalizeConfig
 
     loc = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
@@ -402,8 +411,7 @@ def detect(
                   encoder_model=None if encoder_model is None else str(encoder_model))  # fmt: skip
     bar = _Bar("detect")
     try:
-        given = read_cameras_json(intrinsics) if intrinsics else None
-        prior_poses = {k: c.cam_from_world for k, c in read_cameras_json(priors).items()} if priors else None
+        given, prior_poses = _camera_inputs(intrinsics, priors)
         regs, result, path = detect_batch(bundle, images, out, loc, det, given, prior_poses, progress=bar)
     except (Scar3dError, ValueError) as exc:
         bar.close()

@@ -179,7 +179,7 @@ def read_cameras_json(path: str | Path) -> dict[str, Camera]:
 
 
 def register_batch(
-    bundle_dir: str | Path,
+    bundle_dir: Bundle | str | Path,
     images: str | Path | list[Path],
     config: LocalizeConfig | None = None,
     intrinsics: dict[str, Camera] | None = None,
@@ -187,7 +187,7 @@ def register_batch(
     progress: Progress | None = None,
 ) -> list[Registration]:
     """Localize a folder (or list) of new photos against a bundle; intrinsics and priors keyed by stem."""
-    bundle = load_bundle(bundle_dir)
+    bundle = bundle_dir if isinstance(bundle_dir, Bundle) else load_bundle(bundle_dir)
     if isinstance(images, (str, Path)) and not Path(images).is_dir():
         raise Scar3dError(f"{images}: no such folder of photos")
     by_name = _batch_files(images)
@@ -249,13 +249,13 @@ def detect_batch(
     report = progress or (lambda stage, fraction: None)
     if Path(out).exists():
         raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
-    regs = register_batch(bundle_dir, images, localize_config, intrinsics, priors,
+    bundle = load_bundle(bundle_dir)  # once: registration and detection share its model
+    regs = register_batch(bundle, images, localize_config, intrinsics, priors,
                           lambda s, f: report(f"register: {s}", 0.4 * f))  # fmt: skip
     good = [r for r in regs if r.registered and r.camera is not None]
     if not good:
         reasons = "; ".join(f"{r.name}: {r.reason}" for r in regs[:3])
         raise Scar3dError(f"no photo of the batch could be registered against {bundle_dir} ({reasons})")
-    bundle = load_bundle(bundle_dir)
     files = _batch_files(images)
     views = [(r.camera, load_image(files[r.name])) for r in good if r.camera is not None]
     t0 = time.perf_counter()

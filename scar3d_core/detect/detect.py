@@ -221,11 +221,13 @@ def detect_changes(
     seconds["pruning"] = time.perf_counter() - t0
     report("masks", 0.8)
     t0 = time.perf_counter()
-    if cfg.direction == "depth":
-        _direction_by_depth(model, results, masks, depths, regions, cfg)
-    elif cfg.direction != "retention":
+    if cfg.direction not in ("depth", "retention"):
         raise ValueError(f"unknown direction cue {cfg.direction!r}: use 'depth' or 'retention'")
-    objects = _masks(model, results, masks, regions, cfg)
+    shares = _region_shares(model, results, regions, cfg)
+    components = [label(m) for m in masks]
+    if cfg.direction == "depth":
+        _direction_by_depth(components, depths, shares, regions, cfg)
+    objects = _masks(results, masks, components, shares, regions, cfg)
     seconds["masks"] = time.perf_counter() - t0
     if segmenter is not None:
         from scar3d_core.detect.validate import ValidateConfig, validate
@@ -239,19 +241,28 @@ def detect_changes(
     return DetectionResult(results, objects, regions, seconds)
 
 
-def _direction_by_depth(model: GaussianModel, results: list[ViewResult], masks: list[Tensor],
-                        depths: list[Tensor], regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
+def _region_shares(model: GaussianModel, results: list[ViewResult], regions: list[Region],
+                   cfg: DetectConfig) -> list[Tensor]:  # fmt: skip
+    """Per view [H, W, 2R]: the share of each pixel rendered by region r's selected Gaussians
+    (channel r) and by its kept ones (channel R + r); one render per view serves every stage."""
+    if not regions:
+        return [torch.zeros(*r.addition.shape, 0, dtype=model.dtype) for r in results]
+    values = torch.zeros(len(model), 2 * len(regions), dtype=model.dtype)
+    for r, region in enumerate(regions):
+        values[region.members, r] = 1.0
+        values[region.kept, len(regions) + r] = 1.0
+    return [render_values(model, view.camera, values, cfg.raster)[0] for view in results]
+
+
+def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tensor], shares: list[Tensor],
+                        regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
     """Relabel regions: a removed object rendered in the baseline stands in front of its surroundings;
     behind an added one the baseline shows background continuous with them."""
     if not regions:
         return
-    values = torch.zeros(len(model), len(regions), dtype=model.dtype)
-    for r, region in enumerate(regions):
-        values[region.members, r] = 1.0
     steps: list[list[float]] = [[] for _ in regions]
-    for view, mask, depth in zip(results, masks, depths, strict=True):
-        share, _ = render_values(model, view.camera, values, cfg.raster)
-        labels, count = label(mask)
+    for (labels, count), depth, all_shares in zip(components, depths, shares, strict=True):
+        share = all_shares[..., : len(regions)]  # selected Gaussians of each region
         for c in range(1, count + 1):
             comp = labels == c
             support = share[comp].mean(0)
@@ -270,22 +281,19 @@ def _direction_by_depth(model: GaussianModel, results: list[ViewResult], masks: 
             region.label = REMOVAL if step > cfg.depth_step else ADDITION
 
 
-def _masks(model: GaussianModel, results: list[ViewResult], masks: list[Tensor], regions: list[Region],
-           cfg: DetectConfig) -> list[ChangeObject]:  # fmt: skip
+def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
+           shares: list[Tensor], regions: list[Region], cfg: DetectConfig) -> list[ChangeObject]:  # fmt: skip
     """Fill every view's addition/removal masks from the regions; returns the change objects."""
-    n = len(model)
     if not regions:
         return []
     # Channel r: region r's Gaussians (kept ones for removals, all selected for additions).
-    values = torch.zeros(n, len(regions), dtype=model.dtype)
-    for r, region in enumerate(regions):
-        values[region.kept if region.label == REMOVAL else region.members, r] = 1.0
+    n_regions = len(regions)
+    channels = [n_regions + r if region.label == REMOVAL else r for r, region in enumerate(regions)]
     seen: dict[int, list[str]] = {r.id: [] for r in regions}
-    for view, mask in zip(results, masks, strict=True):
-        share, _ = render_values(model, view.camera, values, cfg.raster)  # [H, W, R]
+    for view, mask, (labels, count), all_shares in zip(results, masks, components, shares, strict=True):
+        share = all_shares[..., channels]  # [H, W, R]
         addition, removal = torch.zeros_like(mask), torch.zeros_like(mask)
         owner = torch.full(mask.shape, -1, dtype=torch.int64)
-        labels, count = label(mask)
         for c in range(1, count + 1):  # a component of M is kept when a region supports it
             comp = labels == c
             support = share[comp].mean(0)

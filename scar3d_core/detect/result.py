@@ -4,13 +4,11 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from scar3d_core.detect.detect import DetectionResult
-from scar3d_core.errors import Scar3dError
+from scar3d_core.scene.bundle import atomic_folder
 from scar3d_core.scene.imageio import save_image
 from scar3d_core.sfm.localize import Registration
 
@@ -22,11 +20,7 @@ def write_result(out: str | os.PathLike[str], registrations: list[Registration],
                  extra: dict[str, Any] | None = None) -> Path:  # fmt: skip
     """Write the result folder atomically (a temporary sibling renamed into place)."""
     out = Path(out)
-    if out.exists():
-        raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_folder(out) as tmp:
         by_name = {v.name: v for v in detection.views}
         views = []
         for reg in registrations:
@@ -56,8 +50,4 @@ def write_result(out: str | os.PathLike[str], registrations: list[Registration],
             **(extra or {}),
         }
         (tmp / "result.json").write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out

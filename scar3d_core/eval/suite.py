@@ -72,7 +72,7 @@ def evaluate_suite(
             build_baseline(folder / "pre" / "images", bundle_dir, BaselineConfig(train=train), site=room)
         bundle = load_bundle(bundle_dir)
         t0 = time.perf_counter()
-        regs = register_batch(bundle_dir, folder / "post" / "images")
+        regs = register_batch(bundle, folder / "post" / "images")
         reg_seconds = time.perf_counter() - t0
         good = [r for r in regs if r.registered and r.camera is not None]
         views = [(r.camera, load_image(folder / "post" / "images" / r.name)) for r in good]

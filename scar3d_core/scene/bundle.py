@@ -20,6 +20,8 @@ import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -81,6 +83,25 @@ class Bundle:
         raise BundleError(f"{self.root}: no camera named {name!r} in cameras.json")
 
 
+@contextmanager
+def atomic_folder(out: Path) -> Iterator[Path]:
+    """Write a folder atomically: yields a temporary sibling, renamed to `out` when the block ends
+    without error and removed otherwise, so readers never see a half-written folder.
+
+    Raises BundleError if `out` already exists.
+    """
+    if out.exists():
+        raise BundleError(f"{out} already exists; choose a new folder or remove it first")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        yield tmp
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
 def write_bundle(
     out: str | os.PathLike[str],
     model: GaussianModel,
@@ -107,9 +128,7 @@ def write_bundle(
             f"{len(missing)} images named in the cameras are not in {images_dir}, e.g. {missing[:3]}"
         )
     sfm_files = _sfm_files(sfm_dir)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
-    try:
+    with atomic_folder(out) as tmp:
         write_ply(model, tmp / "scene.ply")
         (tmp / "cameras.json").write_text(json.dumps([c.to_dict() for c in cameras], indent=1))
         (tmp / "sfm").mkdir()
@@ -131,10 +150,6 @@ def write_bundle(
             **(extra or {}),
         }
         (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
-        os.replace(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return load_bundle(out)
 
 

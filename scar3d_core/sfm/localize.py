@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +24,7 @@ from torch import Tensor
 
 from scar3d_core.colmap_import import pycolmap
 from scar3d_core.errors import Scar3dError
+from scar3d_core.imageops import gaussian_blur
 from scar3d_core.scene.bundle import FEATURE_INDEX, Bundle, load_bundle
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image
@@ -209,8 +210,6 @@ def sharpness(image: Tensor) -> float:
     (blur_1 I - blur_2 I) (Gaussian blurs of sigma 1 and 2 px). The spectrum's slope, not its level:
     a low-texture but sharp photo scores like a textured one (about 1-2 on sharp 320x240 photos),
     a blurred one falls well below (0.2-0.35 after a 5x5 box blur)."""
-    from scar3d_core.imageops import gaussian_blur
-
     gray = (image[..., 0] * 0.299 + image[..., 1] * 0.587 + image[..., 2] * 0.114).double()[None]
     fine, mid = gaussian_blur(gray, BLUR_FINE_SIGMA), gaussian_blur(gray, BLUR_MID_SIGMA)
     return float(((gray - fine) ** 2).mean() / ((fine - mid) ** 2).mean().clamp_min(1e-12))
@@ -298,9 +297,7 @@ def _intrinsics(name: str, source: ImageInput, width: int, height: int, ctx: _Co
     if name in given:
         spec = given[name]
         if isinstance(spec, Camera):
-            if (spec.width, spec.height) != (width, height):
-                spec = spec.scaled(width, height)
-            return Camera(width, height, spec.fx, spec.fy, spec.cx, spec.cy, eye, name), "given"
+            return replace(spec.scaled(width, height), cam_from_world=eye, name=name), "given"
         values = [float(v) for v in spec]
         if len(values) != 4:
             raise _Failed(f"intrinsics of {name} must be fx, fy, cx, cy; got {len(values)} numbers")
