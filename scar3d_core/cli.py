@@ -140,12 +140,17 @@ def synth(
         Path, typer.Argument(help="Output folder (a scenario, or one folder per scenario with --suite).")
     ],
     suite: Annotated[
-        str | None, typer.Option(help="Generate a named suite: 'standard' (15 scenarios) or 'smoke'.")
+        str | None,
+        typer.Option(
+            help="A named suite: 'standard' (15 scenarios), 'nochange' (3 control batches) or 'smoke'."
+        ),
     ] = None,
     layout_seed: Annotated[
         int, typer.Option(help="Room: the same seed gives the same room and pre-change walk.")
     ] = 0,
-    change: Annotated[str, typer.Option(help="insert, remove, translate, rotate or mixed.")] = "insert",
+    change: Annotated[
+        str, typer.Option(help="insert, remove, translate, rotate, mixed, or none (nothing changed).")
+    ] = "insert",
     objects: Annotated[int, typer.Option(min=1, help="Number of changed objects.")] = 1,
     seed: Annotated[int, typer.Option(help="Seed of the changes and of the post/test cameras.")] = 0,
     pre_views: Annotated[int, typer.Option(min=2, help="Views of the dense pre-change walk.")] = 60,
@@ -431,7 +436,9 @@ def detect(
 
 @app.command("eval")
 def eval_suite(
-    suite: Annotated[str, typer.Option(help="Synthetic suite: standard or smoke.")] = "standard",
+    suite: Annotated[
+        str, typer.Option(help="Synthetic suite: standard, nochange (control batches) or smoke.")
+    ] = "standard",
     work: Annotated[
         Path, typer.Option(help="Work folder: suite/, bundles/<room>/ (reused when present).")
     ] = Path("eval_work"),

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
+from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.detect.result import write_result
 from scar3d_core.errors import Scar3dError
 from scar3d_core.eval.metrics import psnr, ssim
@@ -259,7 +260,8 @@ def detect_batch(
     files = _batch_files(images)
     views = [(r.camera, load_image(files[r.name])) for r in good if r.camera is not None]
     t0 = time.perf_counter()
-    detection = detect_changes(bundle.model, views, detect_config,
+    photos = BaselinePhotos.of_bundle(bundle)
+    detection = detect_changes(bundle.model, views, detect_config, baseline_photos=photos,
                                progress=lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
     detection.seconds["total_detection"] = time.perf_counter() - t0
     detection.seconds["registration"] = sum(r.seconds for r in regs)

@@ -35,6 +35,7 @@ from scar3d_core.detect.difference import (
 )
 from scar3d_core.detect.encoders import make_encoder
 from scar3d_core.detect.interfaces import FeatureEncoder, Segmenter
+from scar3d_core.detect.reference import BaselinePhotos, ReferenceConfig, reference_images, surface_depth
 from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, make_regions
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.render import rasterize, render_values
@@ -55,6 +56,8 @@ class DetectConfig:
     """ONNX file of the EfficientSAM encoder (encoder 'efficientsam-onnx' and the SAM segmenter)."""
     difference: DifferenceConfig = field(default_factory=DifferenceConfig)
     """2D signed-distance differencing."""
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    """Baseline photos warped into each post view as extra references (`reference.py`)."""
     voting: VotingConfig = field(default_factory=VotingConfig)
     """Multi-view voting."""
     prune: PruneConfig = field(default_factory=PruneConfig)
@@ -67,6 +70,9 @@ class DetectConfig:
     component_support: float = 0.05
     """A component of the 2D mask M is kept when some region's Gaussians render at least this mean
     share of it (multi-view support); it takes that region's label. 0 keeps every component."""
+    min_views: int = 2
+    """A change object must own pixels in at least this many views of the batch (fewer when the
+    batch is smaller); single-view evidence is a render artefact more often than a change."""
     removal_margin: int = 2
     """Pixels of M within this distance of a removal mask are not additions."""
     direction: str = "depth"
@@ -76,6 +82,8 @@ class DetectConfig:
     depth_step: float = 0.03
     """'depth': a region is a removal when, in the median view, its pixels render nearer than a
     ring around them by more than this fraction of the ring's depth."""
+    median_depth: bool = True
+    """'depth': compare the depth where transmittance crosses 0.5 (True) or the expected depth."""
     ring_width: int = 6
     """'depth': width in pixels of the ring around a mask component."""
     stage: str = "full"
@@ -97,6 +105,7 @@ class ViewResult:
     m2: Tensor
     render: Tensor  # [H, W, 3] the baseline rendered at the view
     regions: list[dict[str, object]] = field(default_factory=list)  # per-view labelled components
+    owner: Tensor | None = None  # [H, W] int64: the change object id of each masked pixel, -1 elsewhere
 
     @property
     def change(self) -> Tensor:
@@ -145,6 +154,7 @@ def detect_changes(
     segmenter: Segmenter | None = None,
     progress: Progress | None = None,
     change_masks: list[Tensor] | None = None,
+    baseline_photos: BaselinePhotos | None = None,
 ) -> DetectionResult:
     """Detect added and removed objects.
 
@@ -154,21 +164,26 @@ def detect_changes(
         encoder: overrides `config.encoder`; segmenter: validates the masks (None: no validation).
         change_masks: per view [H, W] bool masks M that replace the 2D difference (to test the 3D
             stages on their own, e.g. with ground-truth masks).
+        baseline_photos: the baseline's photos and cameras; nearby ones are warped into each
+            post view as references (`config.reference`); None compares with the render only.
     """
     cfg = config or DetectConfig()
     report = progress or (lambda stage, fraction: None)
     enc = encoder or make_encoder(cfg.encoder, cfg.encoder_model)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
-    renders, depths, features = [], [], []
+    renders, depths, features, ref_features = [], [], [], []
     for k, (cam, photo) in enumerate(views):
         report(f"render and encode {cam.name}", 0.4 * k / max(len(views), 1))
         with torch.no_grad():
             out = rasterize(model, cam, config=cfg.raster)
         ren = out.color.clamp(0, 1).float()
         renders.append(ren)
-        depths.append(out.depth.double())
+        depths.append((surface_depth(out) if cfg.median_depth else out.depth).double())
         features.append((enc.encode(ren), enc.encode(photo.float())))
+        refs = reference_images(model, cam, surface_depth(out), out.alpha, baseline_photos, cfg.reference,
+                                cfg.raster)  # fmt: skip
+        ref_features.append([enc.encode(torch.where(ok[..., None], warped, ren)) for warped, ok in refs])
     seconds["render_encode"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     direction = None
@@ -178,8 +193,12 @@ def detect_changes(
     elif cfg.difference.pca != "pair":
         raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
     m1s, m2s = [], []
-    for (cam, _), (f_ren, f_post) in zip(views, features, strict=True):
-        dist = signed_distance(f_ren, f_post, direction, cfg.difference.projection)
+    for (cam, _), (f_ren, f_post), f_refs in zip(views, features, ref_features, strict=True):
+        d = f_ren.shape[-1]
+        v = direction if direction is not None else principal_direction(
+            torch.cat([f_ren.reshape(-1, d), f_post.reshape(-1, d)]))  # fmt: skip
+        dist = explained_distance([signed_distance(f, f_post, v, cfg.difference.projection)
+                                   for f in [f_ren, *f_refs]])  # fmt: skip
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)
@@ -241,6 +260,14 @@ def detect_changes(
     return DetectionResult(results, objects, regions, seconds)
 
 
+def explained_distance(distances: list[Tensor]) -> Tensor:
+    """Per pixel the signed distance [h, w] of smallest magnitude among the references' [h, w] maps:
+    a pixel is unchanged when any reference (the render, a warped baseline photo) explains it."""
+    stack = torch.stack(distances)
+    pick = stack.abs().argmin(0, keepdim=True)
+    return torch.gather(stack, 0, pick)[0]
+
+
 def _region_shares(model: GaussianModel, results: list[ViewResult], regions: list[Region],
                    cfg: DetectConfig) -> list[Tensor]:  # fmt: skip
     """Per view [H, W, 2R]: the share of each pixel rendered by region r's selected Gaussians
@@ -283,18 +310,37 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
 
 def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
            shares: list[Tensor], regions: list[Region], cfg: DetectConfig) -> list[ChangeObject]:  # fmt: skip
-    """Fill every view's addition/removal masks from the regions; returns the change objects."""
-    if not regions:
-        return []
-    # Channel r: region r's Gaussians (kept ones for removals, all selected for additions).
+    """Fill every view's addition/removal masks from the regions; returns the change objects.
+
+    A region that owns pixels in fewer than `cfg.min_views` views (when the batch has that many) is
+    dropped and the masks are filled again without it: a change is seen from several viewpoints,
+    a render artefact from one."""
     n_regions = len(regions)
-    channels = [n_regions + r if region.label == REMOVAL else r for r, region in enumerate(regions)]
+    active = list(range(n_regions))
+    while True:
+        objects, seen = _fill_masks(results, masks, components, shares, regions, active, cfg)
+        need = min(cfg.min_views, len(results))
+        weak = [r for r in active if len(seen[regions[r].id]) < need]
+        if not weak:
+            return objects
+        active = [r for r in active if r not in weak]
+
+
+def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
+                shares: list[Tensor], all_regions: list[Region], active: list[int],
+                cfg: DetectConfig) -> tuple[list[ChangeObject], dict[int, list[str]]]:  # fmt: skip
+    """One pass of `_masks` with the regions `active` (indices into `all_regions`)."""
+    regions = [all_regions[r] for r in active]
+    # Channel r: region r's Gaussians (kept ones for removals, all selected for additions).
+    n_regions = len(all_regions)
+    channels = [n_regions + r if all_regions[r].label == REMOVAL else r for r in active]
     seen: dict[int, list[str]] = {r.id: [] for r in regions}
     for view, mask, (labels, count), all_shares in zip(results, masks, components, shares, strict=True):
-        share = all_shares[..., channels]  # [H, W, R]
+        share = all_shares[..., channels]  # [H, W, len(active)]
+        view.regions = []
         addition, removal = torch.zeros_like(mask), torch.zeros_like(mask)
         owner = torch.full(mask.shape, -1, dtype=torch.int64)
-        for c in range(1, count + 1):  # a component of M is kept when a region supports it
+        for c in range(1, count + 1 if regions else 1):  # a component of M is kept when a region supports it
             comp = labels == c
             support = share[comp].mean(0)
             best = int(torch.argmax(support))
@@ -308,11 +354,14 @@ def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tupl
                 owner[footprint & (owner < 0)] = r
         view.removal = removal
         view.addition = addition & ~dilate(removal, cfg.removal_margin)
+        ids = torch.tensor([region.id for region in regions] + [-1], dtype=torch.int64)
+        view.owner = torch.where(view.change, ids[owner], -1)
         for r, region in enumerate(regions):
             px = int((owner == r).sum())
             if px:
                 seen[region.id].append(view.name)
                 view.regions.append({"object": region.id, "label": region.label, "pixels": px})
-    return [ChangeObject(r.id, r.label, r.box_min, r.box_max, r.retention,
-                         len(r.kept) if r.label == REMOVAL else len(r.members), seen[r.id])
-            for r in regions if seen[r.id]]  # fmt: skip
+    objects = [ChangeObject(r.id, r.label, r.box_min, r.box_max, r.retention,
+                            len(r.kept) if r.label == REMOVAL else len(r.members), seen[r.id])
+               for r in regions if seen[r.id]]  # fmt: skip
+    return objects, seen

@@ -63,3 +63,22 @@ def batch_scores(
     label_accuracy = ok / total if total else float("nan")
     fpr = fp / neg if neg else 0.0
     return BatchScores(float(m[0]), float(m[1]), float(m[2]), float(m[3]), label_accuracy, fpr, len(per))
+
+
+def object_label_accuracy(owners: list[np.ndarray], labels: dict[int, str], gt_add: list[np.ndarray],
+                          gt_rem: list[np.ndarray]) -> tuple[int, int]:  # fmt: skip
+    """Direction labels per change object: (correct, judged).
+
+    An object is judged when its pixels (`owners`: per view an int [H, W] map of object ids, -1 for
+    none) overlap the ground truth; its label is correct when more of them lie in the ground truth
+    of that direction than of the other. `labels`: object id -> 'addition' | 'removal'.
+    """
+    hits: dict[int, list[int]] = {i: [0, 0] for i in labels}
+    for owner, ga, gr in zip(owners, gt_add, gt_rem, strict=True):
+        for i in labels:
+            mine = owner == i
+            hits[i][0] += int((mine & ga & ~gr).sum())
+            hits[i][1] += int((mine & gr & ~ga).sum())
+    judged = [i for i, (a, r) in hits.items() if a + r > 0]
+    correct = sum(1 for i in judged if (hits[i][0] > hits[i][1]) == (labels[i] == "addition"))
+    return correct, len(judged)

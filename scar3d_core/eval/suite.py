@@ -20,7 +20,8 @@ import numpy as np
 from PIL import Image
 
 from scar3d_core.detect import DetectConfig, detect_changes
-from scar3d_core.eval.detection import batch_scores
+from scar3d_core.detect.reference import BaselinePhotos
+from scar3d_core.eval.detection import batch_scores, object_label_accuracy
 from scar3d_core.scene.bundle import load_bundle
 from scar3d_core.scene.imageio import load_image
 from scar3d_core.synthetic import generate_scenario, get_suite
@@ -71,6 +72,7 @@ def evaluate_suite(
             train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes)
             build_baseline(folder / "pre" / "images", bundle_dir, BaselineConfig(train=train), site=room)
         bundle = load_bundle(bundle_dir)
+        photos = BaselinePhotos.of_bundle(bundle)
         t0 = time.perf_counter()
         regs = register_batch(bundle, folder / "post" / "images")
         reg_seconds = time.perf_counter() - t0
@@ -85,7 +87,11 @@ def evaluate_suite(
         }
         for row in rows:
             t0 = time.perf_counter()
-            result = detect_changes(bundle.model, views, replace(cfg, stage=row)) if views else None  # type: ignore[arg-type]
+            result = (
+                detect_changes(bundle.model, views, replace(cfg, stage=row), baseline_photos=photos)  # type: ignore[arg-type]
+                if views
+                else None
+            )
             seconds = time.perf_counter() - t0
             if result is None:
                 entry[row] = {"f1": 0.0, "iou": 0.0, "precision": 0.0, "recall": 0.0, "seconds": 0.0}
@@ -96,13 +102,20 @@ def evaluate_suite(
             s["seconds"] = seconds
             s["stages"] = {k: round(v, 2) for k, v in result.seconds.items()}
             s["objects"] = [o.to_dict() for o in result.objects]
+            owners = [v.owner.numpy() for v in result.views if v.owner is not None]
+            if len(owners) == len(result.views):
+                labels = {o.id: o.label for o in result.objects}
+                s["objects_correct"], s["objects_judged"] = object_label_accuracy(
+                    owners, labels, gt_add, gt_rem
+                )
             entry[row] = s
             say(
                 f"{name} {row}: F1 {s['f1']:.3f} IoU {s['iou']:.3f} "
                 f"labels {s['label_accuracy']:.2f} ({seconds:.0f} s)"
             )
         out["scenarios"][name] = entry
-    out["means"] = {row: _mean([e[row] for e in out["scenarios"].values()]) for row in rows}
+    scored = {n: e for n, e in out["scenarios"].items() if not _is_control(e, list(rows))}
+    out["means"] = {row: _mean([e[row] for e in scored.values()]) for row in rows}
     out["single"] = {
         row: _mean([e[row] for n, e in out["scenarios"].items() if n.endswith("1")]) for row in rows
     }
@@ -115,34 +128,64 @@ def evaluate_suite(
 
 
 def _mean(items: list[dict[str, Any]]) -> dict[str, float]:
+    """Means over scenarios; `object_labels` pools the change objects of all of them."""
     keys = ("precision", "recall", "f1", "iou", "label_accuracy", "seconds")
-    return {
+    out = {
         k: float(np.nanmean([i.get(k, float("nan")) for i in items])) if items else float("nan") for k in keys
     }
+    judged = sum(int(i.get("objects_judged", 0)) for i in items)
+    correct = sum(int(i.get("objects_correct", 0)) for i in items)
+    out["object_labels"] = correct / judged if judged else float("nan")
+    out["objects_judged"] = float(judged)
+    return out
 
 
 def markdown(result: dict[str, Any]) -> str:
     """The results table (means beside the paper's, then per type x count)."""
     rows = result["rows"]
     lines = [
-        "| method | F1 | IoU | precision | recall | single-object F1 | labels | s / batch | paper F1 / IoU |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| method | F1 | IoU | precision | recall | single-object F1 | labels (pixels) | labels (objects) "
+        "| s / batch | paper F1 / IoU |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in rows:
         m, s = result["means"][row], result["single"][row]
         paper = PAPER.get(row)
         lines.append(
             f"| {ROWS[row]} | {m['f1']:.3f} | {m['iou']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | "
-            f"{s['f1']:.3f} | {m['label_accuracy']:.2f} | {m['seconds']:.0f} | "
+            f"{s['f1']:.3f} | {m['label_accuracy']:.2f} | {_objects(m)} | {m['seconds']:.0f} | "
             + (f"{paper[0]:.3f} / {paper[1]:.3f} |" if paper else "- |")
         )
     lines += ["", "Per scenario (change type x object count), F1 / IoU:", "",
               "| scenario | registered | " + " | ".join(ROWS[r] for r in rows) + " |",
               "|---|---|" + "---|" * len(rows)]  # fmt: skip
+    control = {n: e for n, e in result["scenarios"].items() if _is_control(e, rows)}
     for name, e in result["scenarios"].items():
-        cells = " | ".join(f"{e[r]['f1']:.2f} / {e[r]['iou']:.2f}" for r in rows)
-        lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
+        if name not in control:
+            cells = " | ".join(f"{e[r]['f1']:.2f} / {e[r]['iou']:.2f}" for r in rows)
+            lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
+    if control:
+        lines += ["", "Control batches (nothing changed): pixels masked, change objects found:", "",
+                  "| scenario | registered | " + " | ".join(ROWS[r] for r in rows) + " |",
+                  "|---|---|" + "---|" * len(rows)]  # fmt: skip
+        for name, e in control.items():
+            cells = " | ".join(_control_cell(e[r]) for r in rows)
+            lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
     return "\n".join(lines) + "\n"
+
+
+def _control_cell(scores: dict[str, Any]) -> str:
+    return f"{100 * scores.get('false_positive_rate', 0.0):.2f}% / {len(scores.get('objects', []))}"
+
+
+def _is_control(entry: dict[str, Any], rows: list[str]) -> bool:
+    """A scenario whose post views hold no change at all (the 'nochange' suite)."""
+    return all(entry[r].get("views", 1) == 0 for r in rows)
+
+
+def _objects(m: dict[str, float]) -> str:
+    judged = int(m.get("objects_judged", 0))
+    return f"{m['object_labels']:.2f} of {judged}" if judged else "-"
 
 
 def write_results(result: dict[str, Any], json_path: Path, md_path: Path | None) -> None:

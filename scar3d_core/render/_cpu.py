@@ -43,7 +43,8 @@ def bin_projection(proj: Projection, width: int, height: int) -> TileBins:
 
 
 class _Composite(torch.autograd.Function):
-    """(means2d, conics, opacities, features) -> (accumulated features, final transmittance, touched)."""
+    """(means2d, conics, opacities, features) -> (accumulated features, final transmittance, touched,
+    median depth when config-independent `median_ch` >= 0: feature median_ch at transmittance 0.5)."""
 
     @staticmethod
     def forward(
@@ -56,23 +57,24 @@ class _Composite(torch.autograd.Function):
         width: int,
         height: int,
         config: RasterConfig,
-    ) -> tuple[Tensor, Tensor, Tensor]:
+        median_ch: int,
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         dtype = features.dtype
         arrays = tuple(_np(t.to(dtype)) for t in (means2d, conics, opacities, features, bins.extents))
         no_masks = np.zeros((0, height, width), dtype=arrays[0].dtype)
-        acc, trans, n_contrib, touched, _, _, _ = kernels.forward(  # type: ignore[call-arg]
+        acc, trans, n_contrib, touched, _, _, _, median = kernels.forward(  # type: ignore[call-arg]
             *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
-            config.alpha_min, config.alpha_max, config.transmittance_min, no_masks,
+            config.alpha_min, config.alpha_max, config.transmittance_min, no_masks, median_ch,
         )  # fmt: skip
         visible = kernels.reduce_any(bins.entries, touched, means2d.shape[0])
         ctx.arrays, ctx.bins, ctx.size, ctx.config = arrays, bins, (width, height), config
         ctx.trans, ctx.n_contrib = trans, n_contrib
-        visible_t = torch.from_numpy(visible)
-        ctx.mark_non_differentiable(visible_t)
-        return torch.from_numpy(acc), torch.from_numpy(trans), visible_t
+        visible_t, median_t = torch.from_numpy(visible), torch.from_numpy(median)
+        ctx.mark_non_differentiable(visible_t, median_t)
+        return torch.from_numpy(acc), torch.from_numpy(trans), visible_t, median_t
 
     @staticmethod
-    def backward(ctx: Any, grad_acc: Tensor, grad_trans: Tensor, _grad_visible: Tensor):
+    def backward(ctx: Any, grad_acc: Tensor, grad_trans: Tensor, _grad_visible: Tensor, _grad_median: Tensor):
         means2d, conics, opac, feats, extents = ctx.arrays
         bins: TileBins = ctx.bins
         width, height = ctx.size
@@ -90,7 +92,7 @@ class _Composite(torch.autograd.Function):
             ctx.trans, ctx.n_contrib, g_acc, g_tr,
         )  # fmt: skip
         grads = torch.from_numpy(kernels.reduce_rows(bins.entries, rows, means2d.shape[0]))
-        return grads[:, 0:2], grads[:, 2:5], grads[:, 5], grads[:, 6:], None, None, None, None
+        return grads[:, 0:2], grads[:, 2:5], grads[:, 5], grads[:, 6:], None, None, None, None, None
 
 
 def composite(
@@ -100,13 +102,17 @@ def composite(
     width: int,
     height: int,
     config: RasterConfig,
-) -> tuple[Tensor, Tensor, Tensor]:
+    median_ch: int = -1,
+) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Differentiable front-to-back compositing on the CPU.
 
-    Returns acc [H, W, C], transmittance [H, W] and visible [N] bool.
+    Returns acc [H, W, C], transmittance [H, W], visible [N] bool and median [H, W]: feature
+    `median_ch` (the depth) of the splat where the transmittance crosses 0.5 (zeros when -1).
     """
     bins = bin_projection(proj, width, height)
-    return _Composite.apply(proj.means2d, proj.conics, opacities, features, bins, width, height, config)
+    return _Composite.apply(
+        proj.means2d, proj.conics, opacities, features, bins, width, height, config, median_ch
+    )
 
 
 def composite_traced(
@@ -126,9 +132,9 @@ def composite_traced(
     bins = bin_projection(proj, width, height)
     dtype = features.dtype
     arrays = tuple(_np(t.to(dtype)) for t in (proj.means2d, proj.conics, opacities, features, bins.extents))
-    acc, trans, _, _, n_pixels, weights, n_in = kernels.forward(  # type: ignore[call-arg]
+    acc, trans, _, _, n_pixels, weights, n_in, _ = kernels.forward(  # type: ignore[call-arg]
         *arrays, bins.tile_starts, bins.entries, width, height, bins.tiles_x,
-        config.alpha_min, config.alpha_max, config.transmittance_min, _np(masks.to(dtype)),
+        config.alpha_min, config.alpha_max, config.transmittance_min, _np(masks.to(dtype)), -1,
     )  # fmt: skip
     n = proj.means2d.shape[0]
     return {

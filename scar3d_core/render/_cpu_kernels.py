@@ -94,7 +94,7 @@ def _splat_box(u, v, ex, ey, x0, y0, width, height):
 @nb.njit(parallel=True, cache=True)
 def forward(
     means2d, conics, opac, feats, extents, tile_starts, entries, width, height, tiles_x,
-    alpha_min, alpha_max, t_min, masks,
+    alpha_min, alpha_max, t_min, masks, median_ch,
 ):  # fmt: skip
     """Composite features front to back, and trace the blending weights inside masks.
 
@@ -106,7 +106,9 @@ def forward(
     [H, W] (final transmittance), n_contrib [H, W] (index within the tile list after the last
     splat used), and per tile entry: touched [M] (contributes to some pixel), and when K > 0
     n_pixels [M] (pixels it contributes to), weights [M, K] (sum of w * mask_k) and n_in_mask
-    [M, K] (contributing pixels with mask_k > 0.5).
+    [M, K] (contributing pixels with mask_k > 0.5); median [H, W]: when median_ch >= 0, the
+    feature median_ch (the depth) of the splat at which the transmittance first falls to 0.5 or
+    below (0 where it never does) -- a depth that faint splats in front do not pull forward.
     """
     n_ch = feats.shape[1]
     n_masks = masks.shape[0]
@@ -118,6 +120,7 @@ def forward(
     n_pixels = np.zeros(entries.shape[0], np.int64)
     weights = np.zeros((entries.shape[0], n_masks), np.float64)
     n_in = np.zeros((entries.shape[0], n_masks), np.int64)
+    median = np.zeros((height, width), dtype)
     n_tiles = tile_starts.shape[0] - 1
     for t in nb.prange(n_tiles):
         s = tile_starts[t]
@@ -130,6 +133,7 @@ def forward(
         tr = np.ones(_TILE * _TILE, np.float64)
         acc_t = np.zeros((_TILE * _TILE, n_ch), np.float64)
         last = np.zeros(_TILE * _TILE, np.int32)
+        med_t = np.zeros(_TILE * _TILE, np.float64)
         done = np.zeros(_TILE * _TILE, np.bool_)
         n_done = 0
         for j in range(e - s):
@@ -164,6 +168,8 @@ def forward(
                     w = alpha * tr[p]
                     for ch in range(n_ch):
                         acc_t[p, ch] += w * feats[g, ch]
+                    if median_ch >= 0 and tr[p] > 0.5 and next_tr <= 0.5:
+                        med_t[p] = feats[g, median_ch]
                     if n_masks > 0:  # tracing: per-entry statistics (rendering skips them)
                         n_pixels[s + j] += 1
                         for k in range(n_masks):
@@ -182,9 +188,10 @@ def forward(
                 p = (y - y0) * _TILE + (x - x0)
                 trans[y, x] = tr[p]
                 n_contrib[y, x] = last[p]
+                median[y, x] = med_t[p]
                 for ch in range(n_ch):
                     acc[y, x, ch] = acc_t[p, ch]
-    return acc, trans, n_contrib, touched, n_pixels, weights, n_in
+    return acc, trans, n_contrib, touched, n_pixels, weights, n_in, median
 
 
 @nb.njit(parallel=True, cache=True)

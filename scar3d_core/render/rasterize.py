@@ -27,6 +27,7 @@ class RenderOutput:
     radii: Tensor  # [N] int32 screen radius in pixels, 0 = culled
     visible: Tensor  # [N] bool, contributed to at least one pixel
     means2d: Tensor  # [N, 2] projected centres; call .retain_grad() before backward for densification
+    median_depth: Tensor | None = None  # [H, W] depth where transmittance crosses 0.5 (CPU backend; 0: never)
 
 
 @dataclass
@@ -86,8 +87,12 @@ def rasterize(
     center = camera.center.to(dtype)
     rgb = sh_to_rgb(model.sh, model.means, center)
     features = torch.cat([rgb, proj.depths[:, None]], dim=1)
-    acc, trans, visible = _cpu.composite(proj, opacities, features, camera.width, camera.height, config)
-    return _finish(acc, trans, visible, proj.radii, proj.means2d, bg, config)
+    acc, trans, visible, median = _cpu.composite(
+        proj, opacities, features, camera.width, camera.height, config, median_ch=3
+    )
+    out = _finish(acc, trans, visible, proj.radii, proj.means2d, bg, config)
+    out.median_depth = median
+    return out
 
 
 def _finish(
@@ -173,7 +178,7 @@ def render_values(
     )
     opacities = model.opacities
     proj = project_gaussians(model.means, model.quats, model.log_scales, opacities, camera, config)
-    acc, trans, _ = _cpu.composite(
+    acc, trans, _, _ = _cpu.composite(
         proj, opacities, values.to(model.dtype), camera.width, camera.height, config
     )
     return acc, 1.0 - trans

@@ -13,6 +13,8 @@ from scar3d_core.synthetic.layout import PROP_CATEGORIES, Layout, LayoutConfig, 
 from scar3d_core.synthetic.scene import SceneObject, SceneState
 
 CHANGE_TYPES = ("insert", "remove", "translate", "rotate", "mixed")
+NO_CHANGE = "none"
+"""The change type of a control batch: the post views show the room exactly as before."""
 """Scenario change types; `mixed` combines the four simple ones."""
 SIMPLE_OPS = ("insert", "remove", "translate", "rotate")
 
@@ -62,8 +64,12 @@ def make_changes(
     """The post-change state of `layout` with `count` changed objects of type `kind`."""
     cfg = config or ChangeConfig()
     lcfg = layout_config or LayoutConfig()
+    if kind == NO_CHANGE:
+        return copy.deepcopy(layout.state), []
     if kind not in CHANGE_TYPES:
-        raise ChangeError(f"unknown change type {kind!r}: use one of {', '.join(CHANGE_TYPES)}")
+        raise ChangeError(
+            f"unknown change type {kind!r}: use one of {', '.join(CHANGE_TYPES)} or {NO_CHANGE!r}"
+        )
     if count < 1:
         raise ChangeError("a scenario needs at least one changed object")
     if kind == "mixed":

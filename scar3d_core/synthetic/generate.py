@@ -31,7 +31,7 @@ class ScenarioConfig:
     layout_seed: int = 0
     """Which room: the same seed gives the same room and the same pre-change walk."""
     change: str = "insert"
-    """insert, remove, translate, rotate or mixed."""
+    """insert, remove, translate, rotate, mixed, or none (a control batch with nothing changed)."""
     objects: int = 1
     """Number of changed objects."""
     seed: int = 0
@@ -131,10 +131,17 @@ def generate_scenario(
             if obj is not None:
                 lo, hi = obj.box()
                 targets.append((lo + hi) / 2)
+    if not changes:  # a control batch: look at objects that did not change, as a robot would
+        props = [o for o in layout.state.objects if o.movable]
+        for i in rng.permutation(len(props))[: cfg.cameras.post_views]:
+            lo, hi = props[int(i)].box()
+            targets.append((lo + hi) / 2)
 
     def shows_change(cam: Camera, target: np.ndarray) -> bool:
         if not covered_by(cam, target, pre_cams, cfg.cameras):
             return False
+        if not changes:
+            return True
         small = cam.scaled(cam.width // 4, cam.height // 4)
         a = render_view(post_state, small, shade=False).ids
         b = render_view(layout.state, small, shade=False).ids

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from scar3d_core.errors import Scar3dError
-from scar3d_core.synthetic.changes import CHANGE_TYPES
+from scar3d_core.synthetic.changes import CHANGE_TYPES, NO_CHANGE
 from scar3d_core.synthetic.generate import ScenarioConfig
 
 COUNTS = (1, 2, 4)
@@ -33,7 +33,14 @@ def smoke_suite(base: ScenarioConfig | None = None) -> dict[str, ScenarioConfig]
     }
 
 
-SUITES = {"standard": standard_suite, "smoke": smoke_suite}
+def nochange_suite(base: ScenarioConfig | None = None) -> dict[str, ScenarioConfig]:
+    """Control batches, one per room of the standard suite: nothing changed, so nothing may be found."""
+    base = base or ScenarioConfig()
+    return {f"room{room}_none": replace(base, layout_seed=room, change=NO_CHANGE, objects=0, seed=90 + room)
+            for room in range(3)}  # fmt: skip
+
+
+SUITES = {"standard": standard_suite, "smoke": smoke_suite, "nochange": nochange_suite}
 
 
 def get_suite(name: str, base: ScenarioConfig | None = None) -> dict[str, ScenarioConfig]:

@@ -201,3 +201,28 @@ def test_norm_projection_sees_a_change_orthogonal_to_the_principal_direction() -
     ) == pytest.approx(4.0, abs=1e-4)
     with pytest.raises(ValueError, match="unknown projection"):
         signed_distance(f_ren, f_post, projection="magic")
+
+
+def test_a_change_seen_in_one_view_only_is_dropped() -> None:
+    cam, room, obj = _scene_with_object()
+    with_obj = GaussianModel.cat([room, obj])
+    first = _views(cam)[0]
+    away = []  # views of the room beside the object: it is out of their frame
+    for k, side in enumerate((-2.0, 2.0, 3.0)):
+        shifted = first.world_from_cam.double() @ torch.tensor(
+            [side * 1.6, 0.0, 0.0, 1.0], dtype=torch.float64
+        )
+        target = first.world_from_cam.double() @ torch.tensor(
+            [side * 1.6, 0.0, 2.0, 1.0], dtype=torch.float64
+        )
+        pose = look_at(shifted[:3], target[:3], -first.rotation.double()[1])
+        away.append(replace(first, name=f"away{k}.png", cam_from_world=pose))
+    with torch.no_grad():
+        photos = [rasterize(room, first).color.clamp(0, 1).float()]  # the object is gone in view 0
+        photos += [rasterize(with_obj, c).color.clamp(0, 1).float() for c in away]
+        assert all(not bool(rasterize(obj, c).alpha.gt(0.5).any()) for c in away)
+    views = list(zip([first, *away], photos, strict=True))
+    one = detect_changes(with_obj, views, DetectConfig(min_views=1))
+    assert one.objects and all(o.views == [first.name] for o in one.objects), one.objects
+    two = detect_changes(with_obj, views, DetectConfig(min_views=2))
+    assert not two.objects and all(not bool(v.change.any()) for v in two.views)

@@ -140,3 +140,28 @@ def test_bad_backend_is_a_clear_error() -> None:
         rasterize(random_model(0), camera(), config=RasterConfig(backend="gsplat"))
     with pytest.raises(ValueError, match="unknown render backend"):
         rasterize(random_model(0), camera(), config=RasterConfig(backend="metal"))
+
+
+def test_median_depth_ignores_a_faint_splat_in_front() -> None:
+    """Expected depth is pulled towards a faint floater; the depth at transmittance 0.5 is not."""
+    dtype = torch.float64
+    cam = camera(dtype=dtype)
+    eye = cam.center
+    ahead = -eye / eye.norm()  # the camera looks at the origin
+    means = torch.stack([eye + 1.5 * ahead, torch.zeros(3, dtype=dtype)])  # a floater, then the surface
+    logit = lambda p: float(torch.logit(torch.tensor(p)))  # noqa: E731
+    model = GaussianModel(
+        means,
+        torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=dtype).repeat(2, 1),
+        torch.full((2, 3), 1.0, dtype=dtype),  # wide: both cover the whole image
+        torch.tensor([logit(0.3), logit(0.98)], dtype=dtype),
+        torch.rand(2, 1, 3, dtype=dtype),
+    )
+    out = rasterize(model, cam)
+    assert out.median_depth is not None
+    v, u = int(cam.cy), int(cam.cx)
+    surface = float(eye.norm())  # depth of the origin along the optical axis
+    assert out.median_depth[v, u].item() == pytest.approx(surface, rel=0.02)
+    assert out.depth[v, u].item() < surface - 0.3  # the floater pulls the expected depth forward
+    floater_only = rasterize(model.subset(torch.tensor([0])), cam)
+    assert floater_only.median_depth is not None and float(floater_only.median_depth.abs().max()) == 0.0

@@ -187,3 +187,14 @@ def test_coverage_needs_a_baseline_view_from_the_same_side_and_range() -> None:
     looking_away = [replace(SMALL_CAMERA, cam_from_world=look_at(torch.tensor([2.0, 0.0, 1.5]),
                                                                  torch.tensor([4.0, 0.0, 1.5])))]  # fmt: skip
     assert not covered_by(cam([1.5, 0.2, 1.3]), target, looking_away, cfg)  # target not in its image
+
+
+def test_a_control_scenario_changes_nothing(tmp_path: Path) -> None:
+    folder = generate_scenario(tmp_path / "none", replace(SMALL, change="none", objects=0))
+    assert json.loads((folder / "changes.json").read_text())["changes"] == []
+    masks = sorted((folder / "post" / "masks").glob("*.png"))
+    assert len(masks) == 2 * SMALL.cameras.post_views
+    from PIL import Image
+
+    assert all(not np.array(Image.open(m)).any() for m in masks)
+    assert set(get_suite("nochange")) == {"room0_none", "room1_none", "room2_none"}

@@ -1,0 +1,63 @@
+"""Warping baseline photos into a post view (detect/reference.py)."""
+
+import torch
+
+from scar3d_core.detect.reference import BaselinePhotos, ReferenceConfig, backproject, reference_images
+from scar3d_core.render import rasterize
+from scar3d_core.scene.gaussians import GaussianModel
+from tests.detect.test_detect import _scene_with_object, _views
+
+
+def test_backproject_inverts_project() -> None:
+    cam, _, _ = _scene_with_object()
+    depth = torch.rand(cam.height, cam.width, dtype=torch.float64) * 3 + 1
+    points = backproject(cam, depth)
+    uv, z = cam.project(points.reshape(-1, 3))
+    v, u = torch.meshgrid(torch.arange(cam.height), torch.arange(cam.width), indexing="ij")
+    assert torch.allclose(z, depth.reshape(-1), atol=1e-9)
+    assert torch.allclose(uv[:, 0], u.reshape(-1).double() + 0.5, atol=1e-6)
+    assert torch.allclose(uv[:, 1], v.reshape(-1).double() + 0.5, atol=1e-6)
+
+
+def test_a_warped_photo_predicts_the_post_view_better_than_the_raw_neighbour() -> None:
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    post, neighbour = _views(cam, 2)
+    with torch.no_grad():
+        target = rasterize(scene, post)
+        photo = rasterize(scene, neighbour).color.clamp(0, 1)
+    photos = BaselinePhotos.from_pairs([(neighbour, photo)])
+    cfg = ReferenceConfig(views=1, max_angle_deg=90.0)
+    refs = reference_images(scene, post, target.depth, target.alpha, photos, cfg)
+    assert len(refs) == 1
+    warped, ok = refs[0]
+    truth = target.color.clamp(0, 1)
+    assert float(ok.double().mean()) > 0.5, "most of the post view is seen unoccluded from the neighbour"
+    warped_error = float((warped - truth).abs().mean(-1)[ok].mean())
+    raw_error = float((photo - truth).abs().mean(-1)[ok].mean())
+    assert warped_error < 0.5 * raw_error, (warped_error, raw_error)
+
+
+def test_background_hidden_from_the_neighbour_is_not_trusted() -> None:
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    views = _views(cam, 4)
+    post, neighbour = views[0], views[3]
+    with torch.no_grad():
+        target = rasterize(scene, post)
+        seen = rasterize(scene, neighbour)
+        background = rasterize(room, neighbour)
+    cfg = ReferenceConfig(views=1, max_angle_deg=90.0)
+    photos = BaselinePhotos.from_pairs([(neighbour, seen.color)])
+    _, ok = reference_images(scene, post, target.depth, target.alpha, photos, cfg)[0]
+    # Post pixels on the room's surface as the neighbour sees it, but behind the object there.
+    points = backproject(post, target.depth.double())
+    uv, z = neighbour.project(points.reshape(-1, 3))
+    u = uv[:, 0].long().clamp(0, cam.width - 1)
+    v = uv[:, 1].long().clamp(0, cam.height - 1)
+    on_room = ((z - background.depth[v, u].double()).abs() < 0.03 * z).reshape(post.height, post.width)
+    hidden = on_room & (seen.depth[v, u].double() < 0.8 * z).reshape(post.height, post.width)
+    hidden &= target.alpha >= cfg.min_alpha
+    assert int(hidden.sum()) > 20, "the geometry must put some background behind the object"
+    assert not bool(ok[hidden].any())
+    assert bool(ok[on_room & ~hidden].any())
