@@ -434,6 +434,35 @@ def detect(
     typer.echo(f"{len(result.objects)} change objects; {timing}; wrote {path}")
 
 
+@app.command()
+def update(
+    bundle: Annotated[Path, typer.Argument(help="The scene version the result was computed against.")],
+    result: Annotated[Path, typer.Argument(help="Result folder of `scar3d detect` on that version.")],
+    out: Annotated[Path, typer.Option(help="Folder of the new scene version to create.")],
+    iterations: Annotated[
+        int, typer.Option(min=0, help="Optimisation steps of the new Gaussians (UpdateConfig.iterations).")
+    ] = 300,
+    max_seconds: Annotated[float | None, typer.Option(help="Stop fitting after this many seconds.")] = None,
+) -> None:
+    """Update the scene only where it changed and write it as the next version (parent: BUNDLE)."""
+    from dataclasses import replace
+
+    from scar3d_core.pipeline import update_bundle
+    from scar3d_core.update import UpdateConfig
+
+    cfg = replace(UpdateConfig(), iterations=iterations, max_seconds=max_seconds)
+    bar = _Bar("update")
+    try:
+        done, new = update_bundle(bundle, result, out, cfg, progress=bar)
+    except (Scar3dError, ValueError) as exc:
+        bar.close()
+        raise _fail(exc) from exc
+    bar.close()
+    timing = ", ".join(f"{k} {v:.1f} s" for k, v in done.seconds.items())
+    typer.echo(f"removed {done.removed} Gaussians, added {done.added} (of {done.seeded} seeded) in "
+               f"{done.iterations} steps; {timing}; wrote version {new.version} to {out}")  # fmt: skip
+
+
 @app.command("eval")
 def eval_suite(
     suite: Annotated[

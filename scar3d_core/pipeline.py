@@ -16,7 +16,7 @@ import torch
 
 from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
 from scar3d_core.detect.reference import BaselinePhotos
-from scar3d_core.detect.result import write_result
+from scar3d_core.detect.result import read_result, write_result
 from scar3d_core.errors import Scar3dError
 from scar3d_core.eval.metrics import psnr, ssim
 from scar3d_core.render import rasterize
@@ -30,6 +30,7 @@ from scar3d_core.sfm.localize import LocalizeConfig, Registration, localize
 from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.sfm.reconstruct import SfmConfig, reconstruct
 from scar3d_core.train.baseline import TrainConfig, train_baseline
+from scar3d_core.update import UpdateConfig, UpdateResult, UpdateView, update_scene
 
 Progress = Callable[[str, float], None]
 """progress(stage, fraction done of the whole job)"""
@@ -265,8 +266,46 @@ def detect_batch(
                                progress=lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
     detection.seconds["total_detection"] = time.perf_counter() - t0
     detection.seconds["registration"] = sum(r.seconds for r in regs)
-    path = write_result(out, regs, detection, {"bundle": str(bundle_dir), "base_version": bundle.version})
+    path = write_result(out, regs, detection, {"bundle": str(bundle_dir), "base_version": bundle.version},
+                        photos={cam.name: photo for cam, photo in views})  # fmt: skip
     return regs, detection, path
+
+
+def update_bundle(
+    bundle_dir: str | Path,
+    result_dir: str | Path,
+    out: str | Path,
+    config: UpdateConfig | None = None,
+    progress: Progress | None = None,
+) -> tuple[UpdateResult, Bundle]:
+    """Update a scene version with a change result: write version n + 1 (parent n) to `out`.
+
+    The new bundle carries the baseline's images/ and sfm/ over (later batches register against
+    the same model) and records the batch's registered views in its manifest (`update`).
+    Raises Scar3dError when the result was computed against another version.
+    """
+    if Path(out).exists():
+        raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
+    bundle = load_bundle(bundle_dir)
+    result = read_result(result_dir)
+    if result.base_version is not None and result.base_version != bundle.version:
+        raise Scar3dError(
+            f"{result_dir} was computed against version {result.base_version}, but {bundle_dir} is version "
+            f"{bundle.version}; run `scar3d detect` against this version first"
+        )
+    model = bundle.model
+    if len(result.removed) and int(result.removed.max()) >= len(model):
+        raise Scar3dError(f"{result_dir} removes Gaussians that {bundle_dir} does not have; wrong bundle?")
+    views = [UpdateView(cam, photo, add, rem) for cam, photo, add, rem in result.views()]
+    if not views:
+        raise Scar3dError(f"{result_dir} holds no registered view with its photo; nothing to update from")
+    update = update_scene(model, views, result.removed, config, progress)
+    record = {"update": {"result": str(result_dir), **update.to_dict(),
+                         "views": [v.camera.to_dict() | {"name": v.camera.name} for v in views]}}  # fmt: skip
+    new = write_bundle(out, update.model, bundle.cameras, bundle.sfm_dir, bundle.root / "images",
+                       site=str(bundle.manifest.get("site", "site")), version=bundle.version + 1,
+                       parent=bundle.version, extra=record)  # fmt: skip
+    return update, new
 
 
 def _batch_files(images: str | Path | list[Path]) -> dict[str, Path]:

@@ -1,24 +1,46 @@
-"""The change result bundle of one batch (DESIGN.md): result.json and views/<name>/*.png."""
+"""The change result bundle of one batch (DESIGN.md): result.json and views/<name>/*.png.
+
+Beyond DESIGN.md's list, each registered view also holds `photo.png` (the photo as detection saw
+it) and `gaussians.npz` holds, per removal object, the indices into the base version's
+`scene.ply` of the Gaussians to delete (`object_<id>`): what `scar3d update` needs, so a result
+folder is enough to update the scene.
+"""
 
 from __future__ import annotations
 
 import json
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from scar3d_core.detect.detect import DetectionResult
+import numpy as np
+import torch
+from torch import Tensor
+
+from scar3d_core.detect.detect import ChangeObject, DetectionResult
+from scar3d_core.detect.regions import REMOVAL
+from scar3d_core.errors import Scar3dError
 from scar3d_core.scene.bundle import atomic_folder
-from scar3d_core.scene.imageio import save_image
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.imageio import load_image, save_image
 from scar3d_core.sfm.localize import Registration
 
 RESULT_FORMAT = "scar3d-change-result"
 RESULT_FORMAT_VERSION = 1
+GAUSSIANS_FILE = "gaussians.npz"
 
 
-def write_result(out: str | os.PathLike[str], registrations: list[Registration], detection: DetectionResult,
-                 extra: dict[str, Any] | None = None) -> Path:  # fmt: skip
-    """Write the result folder atomically (a temporary sibling renamed into place)."""
+def write_result(
+    out: str | os.PathLike[str],
+    registrations: list[Registration],
+    detection: DetectionResult,
+    extra: dict[str, Any] | None = None,
+    photos: dict[str, Tensor] | None = None,
+) -> Path:
+    """Write the result folder atomically (a temporary sibling renamed into place).
+
+    `photos`: name -> [H, W, 3] of the registered views, saved as views/<name>/photo.png."""
     out = Path(out)
     with atomic_folder(out) as tmp:
         by_name = {v.name: v for v in detection.views}
@@ -37,6 +59,9 @@ def write_result(out: str | os.PathLike[str], registrations: list[Registration],
                 ):
                     save_image(folder / f"{kind}.png", mask.float())
                     files[kind] = f"views/{folder.name}/{kind}.png"
+                if photos is not None and reg.name in photos:
+                    save_image(folder / "photo.png", photos[reg.name])
+                    files["photo"] = f"views/{folder.name}/photo.png"
                 entry["masks"] = files
                 entry["regions"] = view.regions
                 entry["changed_fraction"] = float(view.change.float().mean())
@@ -50,4 +75,65 @@ def write_result(out: str | os.PathLike[str], registrations: list[Registration],
             **(extra or {}),
         }
         (tmp / "result.json").write_text(json.dumps(doc, indent=1))
+        arrays: dict[str, Any] = {f"object_{o.id}": ids.numpy() for o, ids in removal_gaussians(detection)}
+        np.savez_compressed(tmp / GAUSSIANS_FILE, **arrays)
     return out
+
+
+def removal_gaussians(detection: DetectionResult) -> list[tuple[ChangeObject, Tensor]]:
+    """(object, [K] int64 indices of the base Gaussians to delete) for every removal object."""
+    regions = {r.id: r for r in detection.regions}
+    return [(o, regions[o.id].kept) for o in detection.objects if o.label == REMOVAL and o.id in regions]
+
+
+@dataclass
+class ChangeResult:
+    """A change result folder read back: what the scene update needs."""
+
+    root: Path
+    doc: dict[str, Any]
+    removed: Tensor  # [R] int64 base Gaussians to delete (all removal objects)
+
+    @property
+    def base_version(self) -> int | None:
+        value = self.doc.get("base_version")
+        return None if value is None else int(value)
+
+    def views(self) -> list[tuple[Camera, Tensor, Tensor, Tensor]]:
+        """(camera, photo [H, W, 3], addition [H, W] bool, removal [H, W] bool) per registered view."""
+        out = []
+        for entry in self.doc["views"]:
+            files = entry.get("masks") or {}
+            if entry.get("camera") is None or "photo" not in files:
+                continue
+            cam = Camera.from_dict(entry["camera"], name=entry["name"])
+            photo = load_image(self.root / files["photo"])
+            add = load_image(self.root / files["addition"])[..., 0] > 0.5
+            rem = load_image(self.root / files["removal"])[..., 0] > 0.5
+            out.append((cam, photo, add, rem))
+        return out
+
+
+def read_result(path: str | os.PathLike[str]) -> ChangeResult:
+    """Read a change result folder written by `write_result`.
+
+    Raises:
+        Scar3dError: not a result folder, another format version, or written without photos.
+    """
+    root = Path(path)
+    doc_path = root / "result.json"
+    if not doc_path.is_file():
+        raise Scar3dError(f"{root} is not a change result folder (no result.json); run `scar3d detect` first")
+    doc = json.loads(doc_path.read_text())
+    if doc.get("format") != RESULT_FORMAT or doc.get("format_version") != RESULT_FORMAT_VERSION:
+        raise Scar3dError(
+            f"{doc_path}: format {doc.get('format')!r} v{doc.get('format_version')}, expected "
+            f"{RESULT_FORMAT!r} v{RESULT_FORMAT_VERSION}; rerun `scar3d detect` with this version"
+        )
+    gauss = root / GAUSSIANS_FILE
+    if not gauss.is_file():
+        raise Scar3dError(f"{root} has no {GAUSSIANS_FILE}; rerun `scar3d detect` with this version")
+    with np.load(gauss) as arrays:
+        parts = [torch.from_numpy(arrays[k].astype(np.int64)) for k in arrays.files]
+    removed = torch.unique(torch.cat(parts)) if parts else torch.zeros(0, dtype=torch.int64)
+    return ChangeResult(root, doc, removed)

@@ -177,11 +177,32 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     doc = json.loads((out / "result.json").read_text())
     assert doc["format"] == "scar3d-change-result" and len(doc["views"]) == 4
     for view in doc["views"]:
-        assert view["status"] == "registered" and set(view["masks"]) == {"change", "addition", "removal"}
-        for rel in view["masks"].values():
-            mask = np.array(Image.open(out / rel))
-            assert mask.shape == (240, 320) and set(np.unique(mask)) <= {0, 255}
+        assert view["status"] == "registered"
+        assert set(view["masks"]) == {"change", "addition", "removal", "photo"}
+        for kind, rel in view["masks"].items():
+            image = np.array(Image.open(out / rel))
+            if kind == "photo":
+                assert image.shape == (240, 320, 3)
+            else:
+                assert image.shape == (240, 320) and set(np.unique(image)) <= {0, 255}
     for obj in doc["objects"]:
         assert obj["label"] in ("addition", "removal") and len(obj["box_min"]) == 3 and obj["views"]
     again = CliRunner().invoke(app, args)
     assert again.exit_code == 2 and "already exists" in again.output
+
+    # The update writes version n + 1; the baseline Gaussians that are not removed are copied as they are.
+    v2 = tmp_path / "v2"
+    updated = CliRunner().invoke(
+        app, ["update", str(bundle.root), str(out), "--out", str(v2), "--iterations", "20"]
+    )
+    assert updated.exit_code == 0, updated.output
+    new = load_bundle(v2)
+    assert new.version == bundle.version + 1 and new.manifest["parent"] == bundle.version
+    assert len(new.manifest["update"]["views"]) == 4 and (v2 / "sfm" / "points3D.bin").is_file()
+    with np.load(out / "gaussians.npz") as arrays:
+        removed = {int(i) for k in arrays.files for i in arrays[k]}
+    keep = torch.tensor([i for i in range(len(bundle.model)) if i not in removed])
+    for name, value in bundle.model.subset(keep).parameters().items():
+        assert torch.equal(new.model.parameters()[name][: len(keep)], value), name
+    stale = CliRunner().invoke(app, ["update", str(v2), str(out), "--out", str(tmp_path / "v3")])
+    assert stale.exit_code == 2 and "computed against version 1" in stale.output

@@ -1,0 +1,306 @@
+"""Continual reconstruction (ALGORITHM.md section 6): update the baseline only where it changed.
+
+1. Remove the baseline Gaussians that detection selected for removal regions.
+2. Fit the changed regions from the masked post photos. New Gaussians are seeded at the change
+   masks' pixels (a grid of `seed_stride` pixels), on the depth of the unchanged surface around
+   each mask component (for an addition: the surface it stands on or in front of; for a removal:
+   what the object hid), with the photo's colour. Only these new Gaussians are optimised; the
+   baseline's stay frozen, and the loss is restricted to the (dilated) change masks of each view,
+   rendered in a window around them (the camera cropped to the masks' box) so a step costs a
+   fraction of a full render.
+3. The new Gaussians are then chosen by the same voting and pruning as detection: a Gaussian is
+   kept when most of its blending weight in the post views falls inside the change masks and its
+   centre is inside them in the views that see it. Those that drifted elsewhere are dropped.
+
+The baseline Gaussians that survive step 1 come out bit-for-bit identical: they are never
+optimised, only copied, and the new ones are appended after them.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+
+import torch
+from torch import Tensor
+
+from scar3d_core.detect.components import dilate, label
+from scar3d_core.detect.reference import backproject, surface_depth
+from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
+from scar3d_core.eval.metrics import ssim_map
+from scar3d_core.render import rasterize
+from scar3d_core.render.config import RasterConfig
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases
+
+Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class UpdateConfig:
+    """The local scene update."""
+
+    iterations: int = 300
+    """Optimisation steps of the new Gaussians (one post view per step)."""
+    max_seconds: float | None = None
+    """Stop the optimisation after this many seconds (None: run all iterations)."""
+    seed_stride: int = 2
+    """One new Gaussian per this many pixels along each axis of a change mask, per view."""
+    seed_opacity: float = 0.5
+    """Initial opacity of a new Gaussian."""
+    seed_scale: float = 1.0
+    """Initial size of a new Gaussian, in seed-grid cells at its depth."""
+    ring_width: int = 6
+    """The unchanged surface around a mask component is read in a ring this many pixels wide."""
+    hull_depths: int = 32
+    """An addition's seed depth is searched among this many depths between `hull_near` x and 1 x
+    the surrounding surface's depth: the one whose point falls inside the addition masks of the
+    most other views that see it (the middle of the best interval: a visual hull along the ray)."""
+    hull_near: float = 0.3
+    """Nearest searched depth, as a fraction of the surrounding surface's depth."""
+    loss_dilation: int = 3
+    """The loss covers the change masks dilated by this many pixels (edges of the new content)."""
+    crop_margin: int = 8
+    """Each step renders the box around the view's loss region plus this margin (pixels)."""
+    outside_weight: float = 1.0
+    """Weight of the window's pixels outside the loss region, whose target is the baseline's own
+    render: new Gaussians may not change what did not change (0: the paper's masked loss only)."""
+    lambda_dssim: float = 0.2
+    """Weight of (1 - SSIM) in the loss, as the baseline's training (the rest is L1)."""
+    lr_means: float = 1.6e-4
+    """Learning rate of the centres, times the depth of the change (as 3DGS scales it by extent)."""
+    lr_sh_dc: float = 2.5e-3
+    """Learning rate of the base colour."""
+    lr_opacity: float = 0.05
+    """Learning rate of the opacity logits."""
+    lr_scales: float = 5e-3
+    """Learning rate of the log-scales."""
+    lr_quats: float = 1e-3
+    """Learning rate of the rotations."""
+    voting: VotingConfig = field(default_factory=VotingConfig)
+    """Step 3: voting over the new Gaussians with the change masks."""
+    prune: PruneConfig = field(default_factory=PruneConfig)
+    """Step 3: pruning of the voted new Gaussians."""
+    raster: RasterConfig = field(default_factory=lambda: RasterConfig(backend="cpu"))
+    """Rendering settings."""
+    seed: int = 0
+    """Random seed (view order)."""
+
+
+@dataclass
+class UpdateView:
+    """One registered post view with its detected change masks."""
+
+    camera: Camera
+    photo: Tensor  # [H, W, 3] in [0, 1]
+    addition: Tensor  # [H, W] bool
+    removal: Tensor  # [H, W] bool
+
+    @property
+    def change(self) -> Tensor:
+        return self.addition | self.removal
+
+
+@dataclass
+class UpdateResult:
+    """The updated scene and what the update did."""
+
+    model: GaussianModel
+    removed: int  # baseline Gaussians deleted
+    seeded: int  # new Gaussians before selection
+    added: int  # new Gaussians kept
+    iterations: int
+    seconds: dict[str, float]
+
+    def to_dict(self) -> dict[str, object]:
+        seconds = {k: round(v, 3) for k, v in self.seconds.items()}
+        return {"removed": self.removed, "seeded": self.seeded, "added": self.added,
+                "iterations": self.iterations, "seconds": seconds}  # fmt: skip
+
+
+def update_scene(
+    model: GaussianModel,
+    views: list[UpdateView],
+    removed: Tensor,
+    config: UpdateConfig | None = None,
+    progress: Progress | None = None,
+) -> UpdateResult:
+    """G_post from G_pre, the post views with their change masks, and the Gaussians to remove.
+
+    Args:
+        model: the baseline G_pre (N Gaussians).
+        views: registered post views with addition/removal masks.
+        removed: [R] int64 indices into `model` of the Gaussians of removal regions.
+    Returns:
+        the updated model: `model` without `removed`, in the same order, then the new Gaussians.
+    """
+    cfg = config or UpdateConfig()
+    report = progress or (lambda stage, fraction: None)
+    seconds: dict[str, float] = {}
+    t0 = time.perf_counter()
+    keep = torch.ones(len(model), dtype=torch.bool)
+    keep[removed.long()] = False
+    base = model.detach().subset(torch.nonzero(keep).squeeze(1))
+    changed = [v for v in views if bool(v.change.any())]
+    if not changed:
+        seconds["total"] = time.perf_counter() - t0
+        return UpdateResult(base, int((~keep).sum()), 0, 0, 0, seconds)
+    report("seeding", 0.05)
+    seeds = _seed(base, changed, cfg)
+    seconds["seed"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    fitted, iterations = _fit(base, seeds, changed, cfg, lambda f: report("fitting", 0.1 + 0.8 * f))
+    seconds["fit"] = time.perf_counter() - t0
+    report("selecting", 0.9)
+    t0 = time.perf_counter()
+    chosen = _select(base, fitted, changed, cfg)
+    seconds["select"] = time.perf_counter() - t0
+    out = GaussianModel.cat([base, fitted.subset(chosen)])
+    report("done", 1.0)
+    return UpdateResult(out, int((~keep).sum()), len(seeds), len(chosen), iterations, seconds)
+
+
+def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> GaussianModel:
+    """New Gaussians on a grid of each view's change-mask pixels, at the surrounding surface's depth."""
+    means, colors, scales = [], [], []
+    s = cfg.seed_stride
+    for view in views:
+        cam = view.camera
+        with torch.no_grad():
+            ren = rasterize(base, cam, config=cfg.raster)
+        depth = surface_depth(ren).double()
+        opaque = ren.alpha >= 0.5
+        labels, count = label(view.change)
+        seed_depth = torch.zeros_like(depth)
+        for c in range(1, count + 1):
+            comp = labels == c
+            ring = dilate(comp, cfg.ring_width) & ~dilate(comp, 1) & opaque & ~view.change
+            around = depth[ring]
+            if len(around) == 0:
+                around = depth[comp & opaque]
+            if len(around):
+                seed_depth[comp] = float(around.median())
+        grid = torch.zeros_like(view.change)
+        grid[s // 2 :: s, s // 2 :: s] = True
+        pick = grid & view.change & (seed_depth > 0)
+        if not bool(pick.any()):
+            continue
+        points = backproject(cam, seed_depth)[pick]
+        additions = view.addition[pick]
+        if bool(additions.any()):
+            others = [v for v in views if v is not view]
+            points[additions] = _hull_points(cam, points[additions], others, cfg)
+            seed_depth[pick] = cam.project(points)[1]
+        means.append(points)
+        colors.append(view.photo[pick].double())
+        scales.append(seed_depth[pick] * s * cfg.seed_scale / cam.fx)
+    if not means:
+        return base.subset(torch.zeros(0, dtype=torch.int64))
+    pts, rgb, size = torch.cat(means), torch.cat(colors), torch.cat(scales)
+    n = len(pts)
+    dtype = base.dtype
+    sh = torch.zeros(n, num_sh_bases(base.sh_degree), 3, dtype=dtype)
+    sh[:, 0] = ((rgb - 0.5) / SH_C0).to(dtype)
+    logit = math.log(cfg.seed_opacity / (1 - cfg.seed_opacity))
+    return GaussianModel(
+        pts.to(dtype),
+        torch.tensor([[1.0, 0.0, 0.0, 0.0]], dtype=dtype).repeat(n, 1),
+        torch.log(size.clamp_min(1e-6))[:, None].repeat(1, 3).to(dtype),
+        torch.full((n,), logit, dtype=dtype),
+        sh,
+    )
+
+
+def _hull_points(camera: Camera, points: Tensor, others: list[UpdateView], cfg: UpdateConfig) -> Tensor:
+    """Move seed points [P, 3] along their rays from `camera` to the depth most consistent with
+    the other views' addition masks (see `UpdateConfig.hull_depths`). -> [P, 3]"""
+    if not others:
+        return points
+    centre = camera.center.to(points.dtype)
+    scales = torch.linspace(cfg.hull_near, 1.0, cfg.hull_depths, dtype=points.dtype)
+    candidates = centre + (points - centre)[:, None, :] * scales[None, :, None]  # [P, D, 3]
+    hits = torch.zeros(candidates.shape[:2], dtype=points.dtype)
+    seen = torch.zeros_like(hits)
+    for view in others:
+        cam = view.camera
+        uv, z = cam.project(candidates.reshape(-1, 3))
+        u, v = uv[:, 0].floor().long(), uv[:, 1].floor().long()
+        inside = (z > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        mask = torch.zeros_like(inside)
+        mask[inside] = view.addition[v[inside], u[inside]]
+        hits += mask.reshape(hits.shape).to(hits.dtype)
+        seen += inside.reshape(hits.shape).to(hits.dtype)
+    score = torch.where(seen > 0, hits / seen.clamp_min(1), torch.zeros_like(hits))
+    best = score >= score.max(1, keepdim=True).values - 1e-9  # [P, D]
+    idx = torch.arange(cfg.hull_depths, dtype=points.dtype).expand_as(best)
+    middle = torch.where(best, idx, torch.nan).nanmedian(1).values.round().long()  # middle of the best depths
+    return candidates[torch.arange(len(points)), middle]
+
+
+def crop_camera(camera: Camera, mask: Tensor, margin: int) -> tuple[Camera, tuple[int, int, int, int]]:
+    """The camera restricted to the box around mask [H, W] bool plus `margin` px; and (y0, y1, x0, x1)."""
+    ys, xs = torch.nonzero(mask, as_tuple=True)
+    y0, y1 = max(int(ys.min()) - margin, 0), min(int(ys.max()) + margin + 1, camera.height)
+    x0, x1 = max(int(xs.min()) - margin, 0), min(int(xs.max()) + margin + 1, camera.width)
+    crop = replace(camera, width=x1 - x0, height=y1 - y0, cx=camera.cx - x0, cy=camera.cy - y0)
+    return crop, (y0, y1, x0, x1)
+
+
+def _fit(base: GaussianModel, seeds: GaussianModel, views: list[UpdateView], cfg: UpdateConfig,
+         report: Callable[[float], None]) -> tuple[GaussianModel, int]:  # fmt: skip
+    """Optimise the seeds against the masked photos with the baseline frozen."""
+    if len(seeds) == 0 or cfg.iterations <= 0:
+        return seeds, 0
+    crops = []
+    for view in views:
+        region = dilate(view.change, cfg.loss_dilation)
+        cam, (y0, y1, x0, x1) = crop_camera(view.camera, region, cfg.crop_margin)
+        with torch.no_grad():  # the frozen Gaussians that reach the window
+            seen = rasterize(base, cam, config=cfg.raster).visible
+        frozen = base.subset(torch.nonzero(seen).squeeze(1))
+        with torch.no_grad():
+            before = rasterize(frozen, cam, config=cfg.raster).color
+        inside = region[y0:y1, x0:x1]
+        target = torch.where(inside[..., None], view.photo[y0:y1, x0:x1].to(base.dtype), before)
+        weight = torch.where(inside, 1.0, cfg.outside_weight).to(base.dtype)
+        crops.append((cam, target, weight, frozen))
+    depth = float(torch.linalg.norm(seeds.means - views[0].camera.center.to(seeds.dtype), dim=1).median())
+    params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in seeds.parameters().items()}
+    lrs = {"means": cfg.lr_means * depth, "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
+           "opacity_logits": cfg.lr_opacity, "sh": cfg.lr_sh_dc}  # fmt: skip
+    opt = torch.optim.Adam([{"params": [p], "lr": lrs[k]} for k, p in params.items()], eps=1e-15)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    start = time.perf_counter()
+    done = 0
+    for step in range(cfg.iterations):
+        if cfg.max_seconds is not None and time.perf_counter() - start > cfg.max_seconds:
+            break
+        cam, target, weight, frozen = crops[int(torch.randint(len(crops), (1,), generator=gen))]
+        current = GaussianModel(**params)
+        out = rasterize(GaussianModel.cat([frozen, current]), cam, config=cfg.raster)
+        l1 = ((out.color - target).abs() * weight[..., None]).sum() / (3 * weight.sum()).clamp_min(1e-9)
+        dssim = ((1 - ssim_map(out.color, target)) * weight).sum() / weight.sum().clamp_min(1e-9)
+        loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * dssim
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        done = step + 1
+        if step % 25 == 0:
+            report(step / cfg.iterations)
+    return GaussianModel(**{k: v.detach() for k, v in params.items()}), done
+
+
+def _select(base: GaussianModel, fitted: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Tensor:
+    """Indices [K] into `fitted` of the new Gaussians chosen by voting and pruning with the change masks."""
+    if len(fitted) == 0:
+        return torch.zeros(0, dtype=torch.int64)
+    scene = GaussianModel.cat([base, fitted])
+    masks = [v.change for v in views]
+    traces = trace_views(scene, [v.camera for v in views], masks, cfg.raster)
+    votes, _ = aggregate_votes(traces, cfg.voting)
+    new = torch.arange(len(base), len(scene))
+    selected = new[votes[new] > cfg.voting.threshold]
+    kept, _, _ = prune(selected, traces, masks, scene.opacities.detach().double(), cfg.prune)
+    return selected[kept] - len(base)

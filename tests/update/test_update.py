@@ -1,0 +1,68 @@
+"""The local scene update on the toy scene of the detection tests: a cube removed, a cube added."""
+
+import torch
+
+from scar3d_core.eval.metrics import psnr
+from scar3d_core.render import rasterize, render_values
+from scar3d_core.scene.gaussians import GaussianModel
+from scar3d_core.update import UpdateConfig, UpdateView, update_scene
+from tests.detect.test_detect import _scene_with_object, _views
+
+FAST = UpdateConfig(iterations=120)
+
+
+def _object_masks(with_obj: GaussianModel, n_room: int, cams):  # type: ignore[no-untyped-def]
+    values = torch.zeros(len(with_obj), 1)
+    values[n_room:] = 1.0
+    return [render_values(with_obj, c, values)[0][..., 0] > 0.5 for c in cams]
+
+
+def test_a_removal_deletes_the_object_and_keeps_the_rest_bit_for_bit() -> None:
+    cam, room, obj = _scene_with_object()
+    with_obj = GaussianModel.cat([room, obj])
+    cams = _views(cam)
+    with torch.no_grad():
+        photos = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    masks = _object_masks(with_obj, len(room), cams)
+    views = [UpdateView(c, p, torch.zeros_like(m), m) for c, p, m in zip(cams, photos, masks, strict=True)]
+    removed = torch.arange(len(room), len(with_obj))
+    out = update_scene(with_obj, views, removed, FAST)
+    assert out.removed == len(obj)
+    for name, value in out.model.parameters().items():  # the room comes first, untouched
+        assert torch.equal(value[: len(room)], room.parameters()[name]), name
+    with torch.no_grad():
+        after = [rasterize(out.model, c).color.clamp(0, 1) for c in cams]
+        before = [rasterize(with_obj, c).color.clamp(0, 1) for c in cams]
+    for a, b, p, m in zip(after, before, photos, masks, strict=True):
+        assert psnr(a, p, m) > psnr(b, p, m) + 5.0
+
+
+def test_an_addition_is_fitted_inside_its_masks_only() -> None:
+    cam, room, obj = _scene_with_object()
+    with_obj = GaussianModel.cat([room, obj])
+    cams = _views(cam)
+    with torch.no_grad():
+        photos = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
+    masks = _object_masks(with_obj, len(room), cams)
+    views = [UpdateView(c, p, m, torch.zeros_like(m)) for c, p, m in zip(cams, photos, masks, strict=True)]
+    out = update_scene(room, views, torch.zeros(0, dtype=torch.int64), FAST)
+    assert out.removed == 0 and 0 < out.added <= out.seeded
+    for name, value in out.model.parameters().items():
+        assert torch.equal(value[: len(room)], room.parameters()[name]), name
+    with torch.no_grad():
+        after = [rasterize(out.model, c).color.clamp(0, 1) for c in cams]
+        before = [rasterize(room, c).color.clamp(0, 1) for c in cams]
+    for a, b, p, m in zip(after, before, photos, masks, strict=True):
+        assert psnr(a, p, m) > psnr(b, p, m) + 3.0
+        outside = ~torch.nn.functional.max_pool2d(m[None, None].float(), 9, 1, 4)[0, 0].bool()
+        assert psnr(a, b, outside) > 35.0  # the rest of the view is (nearly) the baseline's
+
+
+def test_no_change_returns_the_baseline() -> None:
+    cam, room, _ = _scene_with_object()
+    cams = _views(cam, 2)
+    empty = torch.zeros(cam.height, cam.width, dtype=torch.bool)
+    views = [UpdateView(c, torch.zeros(c.height, c.width, 3), empty, empty) for c in cams]
+    out = update_scene(room, views, torch.zeros(0, dtype=torch.int64), FAST)
+    assert out.added == 0 and out.removed == 0 and len(out.model) == len(room)
+    assert torch.equal(out.model.means, room.means)
