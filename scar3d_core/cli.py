@@ -479,13 +479,29 @@ def eval_suite(
     out: Annotated[
         Path | None, typer.Option(help="Markdown results file to write (e.g. docs/results.md).")
     ] = None,
+    update: Annotated[
+        bool,
+        typer.Option("--update", help="Also update each scene and score it against Post-on-Pre and Mixed."),
+    ] = False,
+    update_iterations: Annotated[
+        int, typer.Option(min=0, help="Steps of our update and of each fine-tuned comparison row.")
+    ] = 300,
 ) -> None:
     """Run registration and detection on a synthetic suite and score every method row."""
-    from scar3d_core.eval.suite import evaluate_suite, markdown, write_results
+    from dataclasses import replace
 
+    from scar3d_core.eval.suite import evaluate_suite, markdown, write_results
+    from scar3d_core.eval.update_eval import UpdateEvalConfig
+
+    upd = None
+    if update:
+        base = UpdateEvalConfig()
+        upd = replace(base, update=replace(base.update, iterations=update_iterations),
+                      finetune=replace(base.finetune, iterations=update_iterations))  # fmt: skip
     try:
         result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()), minutes,
-                                scenarios.split(",") if scenarios else None, progress=typer.echo)  # fmt: skip
+                                scenarios.split(",") if scenarios else None, progress=typer.echo,
+                                update=upd)  # fmt: skip
     except (Scar3dError, ValueError) as exc:
         raise _fail(exc) from exc
     write_results(result, work / "results.json", out)

@@ -30,3 +30,50 @@ def test_markdown_lists_every_row_and_scenario_with_means() -> None:
     text = markdown(result)
     assert "| SCaR-3D (ours) | 0.700 | 0.350 |" in text and "0.724 / 0.650" in text
     assert "| room1_remove2 | 7/8 | 0.40 / 0.20 | 0.80 / 0.40 |" in text
+
+
+def test_control_batches_and_update_rows_get_their_own_tables() -> None:
+    from scar3d_core.eval.suite import _update_means
+
+    control = {"false_positive_rate": 0.001, "views": 0, "objects": [], **_scores(0.0)}
+    scored = {"views": 8, **_scores(0.5)}
+    update = {
+        "scores": {
+            "baseline": {"psnr": 20.0, "ssim": 0.8, "crop_psnr": 15.0, "unchanged_psnr": 25.0},
+            "ours": {"psnr": 24.0, "ssim": 0.9, "crop_psnr": 21.0, "unchanged_psnr": 25.1},
+        },  # fmt: skip
+        "seconds": {"baseline": 0.0, "ours": 30.0},
+        "second_batch_objects": 0,
+        "second_batch_objects_on_baseline": 2,
+    }
+    result = {
+        "rows": ["full"],
+        "scenarios": {
+            "room0_none": {"registered": 8, "photos": 8, "full": control},
+            "room0_insert1": {"registered": 8, "photos": 8, "full": scored, "update": update},
+        },
+    }
+    result["means"] = {"full": _mean([scored])}
+    result["single"] = {"full": _mean([scored])}
+    result["update_means"] = _update_means([update])
+    text = markdown(result)
+    assert "| room0_none | 8/8 | 0.10% / 0 |" in text
+    assert "| room0_insert1 | 8/8 | 0.50 / 0.25 |" in text
+    assert "| ours (local update) | 24.00 | 0.900 | 21.00 | 25.10 | 30 | 30.30 / 0.939 |" in text
+    assert "0.0 change objects per scenario (against G_pre: 2.0)" in text
+
+
+def test_object_labels_follow_the_majority_of_their_pixels() -> None:
+    import numpy as np
+
+    from scar3d_core.eval.detection import object_label_accuracy
+
+    owner = np.full((4, 4), -1)
+    owner[0, :3] = 1  # object 1: 3 pixels, 2 of them in the ground-truth addition
+    owner[3, :2] = 2  # object 2: outside any ground truth, not judged
+    ga = np.zeros((4, 4), bool)
+    ga[0, :2] = True
+    gr = np.zeros((4, 4), bool)
+    gr[0, 2] = True
+    assert object_label_accuracy([owner], {1: "addition", 2: "removal"}, [ga], [gr]) == (1, 1)
+    assert object_label_accuracy([owner], {1: "removal", 2: "removal"}, [ga], [gr]) == (0, 1)

@@ -20,11 +20,13 @@ import numpy as np
 from PIL import Image
 
 from scar3d_core.detect import DetectConfig, detect_changes
+from scar3d_core.detect.detect import DetectionResult
 from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.eval.detection import batch_scores, object_label_accuracy
+from scar3d_core.eval.update_eval import LPIPS_NOTE, UpdateEvalConfig, evaluate_update
 from scar3d_core.scene.bundle import load_bundle
 from scar3d_core.scene.imageio import load_image
-from scar3d_core.synthetic import generate_scenario, get_suite
+from scar3d_core.synthetic import generate_scenario, get_suite, load_scene
 
 ROWS = {
     "pixel": "Pixel-Diff",
@@ -33,6 +35,13 @@ ROWS = {
     "3d": "3D-Diff",
     "full": "SCaR-3D (ours)",
 }
+UPDATE_ROWS = {"baseline": "G_pre (no update)", "ours": "ours (local update)", "post_on_pre": "Post-on-Pre",
+               "mixed": "Mixed (from G_pre)"}  # fmt: skip
+UPDATE_PAPER = {
+    "ours": "30.30 / 0.939",
+    "post_on_pre": "27.68 / 0.900",
+    "mixed": "27.98 / 0.944",
+}  # PSNR / SSIM
 PAPER = {  # synthetic CCS3D averages (F1, IoU), ALGORITHM.md "Evaluation"
     "pixel": (0.318, 0.198), "2d": (0.450, 0.343), "full": (0.724, 0.650),
 }  # fmt: skip
@@ -50,9 +59,13 @@ def evaluate_suite(
     scenarios: list[str] | None = None,
     config: DetectConfig | None = None,
     progress: Callable[[str], None] | None = None,
+    update: UpdateEvalConfig | None = None,
 ) -> dict[str, Any]:
-    """Run and score; returns {'scenarios': {name: {row: scores}}, 'means': {row: scores}, ...}."""
-    from scar3d_core.pipeline import BaselineConfig, build_baseline, register_batch
+    """Run and score; returns {'scenarios': {name: {row: scores}}, 'means': {row: scores}, ...}.
+
+    With `update`, each scenario's full detection is also turned into a scene update and scored
+    against Post-on-Pre and Mixed on the held-out test views (`eval/update_eval.py`)."""
+    from scar3d_core.pipeline import BaselineConfig, build_baseline, cameras_into_bundle_frame, register_batch
     from scar3d_core.train import TrainConfig
 
     say = progress or (lambda text: None)
@@ -85,6 +98,7 @@ def evaluate_suite(
             "photos": len(regs),
             "register_seconds": reg_seconds,
         }
+        full: DetectionResult | None = None
         for row in rows:
             t0 = time.perf_counter()
             result = (
@@ -93,6 +107,8 @@ def evaluate_suite(
                 else None
             )
             seconds = time.perf_counter() - t0
+            if row == "full":
+                full = result
             if result is None:
                 entry[row] = {"f1": 0.0, "iou": 0.0, "precision": 0.0, "recall": 0.0, "seconds": 0.0}
                 continue
@@ -113,6 +129,12 @@ def evaluate_suite(
                 f"{name} {row}: F1 {s['f1']:.3f} IoU {s['iou']:.3f} "
                 f"labels {s['label_accuracy']:.2f} ({seconds:.0f} s)"
             )
+        if update is not None and full is not None and views:
+            scene = load_scene(folder)
+            mapped = cameras_into_bundle_frame(bundle, scene.cameras)
+            entry["update"] = evaluate_update(bundle, scene, mapped, full, [p for _, p in views], update, say)
+            s = entry["update"]["scores"]
+            say(f"{name} update: " + ", ".join(f"{r} {v['psnr']:.2f} dB" for r, v in s.items()))
         out["scenarios"][name] = entry
     scored = {n: e for n, e in out["scenarios"].items() if not _is_control(e, list(rows))}
     out["means"] = {row: _mean([e[row] for e in scored.values()]) for row in rows}
@@ -124,7 +146,27 @@ def evaluate_suite(
         kind = n.split("_", 1)[1]
         cells[kind] = {row: e[row] for row in rows}
     out["cells"] = cells
+    with_update = [e["update"] for e in scored.values() if "update" in e]
+    if with_update:
+        out["update_means"] = _update_means(with_update)
     return out
+
+
+def _update_means(entries: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per update row the mean of each score over scenarios, and the second-batch object counts."""
+    rows = list(entries[0]["scores"])
+    means: dict[str, dict[str, float]] = {}
+    for row in rows:
+        keys = sorted({k for e in entries for k in e["scores"].get(row, {})})
+        means[row] = {k: float(np.nanmean([e["scores"][row].get(k, np.nan) for e in entries])) for k in keys}
+        means[row]["seconds"] = float(np.mean([e["seconds"].get(row, 0.0) for e in entries]))
+    means["second_batch"] = {
+        "objects": float(np.mean([e.get("second_batch_objects", np.nan) for e in entries])),
+        "objects_on_baseline": float(
+            np.mean([e.get("second_batch_objects_on_baseline", np.nan) for e in entries])
+        ),
+    }
+    return means
 
 
 def _mean(items: list[dict[str, Any]]) -> dict[str, float]:
@@ -171,7 +213,37 @@ def markdown(result: dict[str, Any]) -> str:
         for name, e in control.items():
             cells = " | ".join(_control_cell(e[r]) for r in rows)
             lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
+    if "update_means" in result:
+        lines += ["", *update_markdown(result)]
     return "\n".join(lines) + "\n"
+
+
+def update_markdown(result: dict[str, Any]) -> list[str]:
+    """The scene-update table: means over the scenarios run with an update."""
+    means = result["update_means"]
+    n = sum(1 for e in result["scenarios"].values() if "update" in e)
+    lines = [
+        f"Scene update, held-out post-change test views, mean over {n} scenarios (LPIPS {LPIPS_NOTE}):",
+        "",
+        "| row | PSNR | SSIM | crop PSNR | unchanged-pixel PSNR | s / batch | paper PSNR / SSIM |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    nan = float("nan")
+    for row, label in UPDATE_ROWS.items():
+        if row in means:
+            m = means[row]
+            crop, unchanged = m.get("crop_psnr", nan), m.get("unchanged_psnr", nan)
+            lines.append(
+                f"| {label} | {m['psnr']:.2f} | {m['ssim']:.3f} | {crop:.2f} | {unchanged:.2f} | "
+                f"{m['seconds']:.0f} | {UPDATE_PAPER.get(row, '-')} |"
+            )
+    second = means["second_batch"]
+    lines += [
+        "",
+        f"Second batch (the test views) against the updated scene: {second['objects']:.1f} change objects "
+        f"per scenario (against G_pre: {second['objects_on_baseline']:.1f}).",
+    ]
+    return lines
 
 
 def _control_cell(scores: dict[str, Any]) -> str:

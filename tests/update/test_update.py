@@ -66,3 +66,18 @@ def test_no_change_returns_the_baseline() -> None:
     out = update_scene(room, views, torch.zeros(0, dtype=torch.int64), FAST)
     assert out.added == 0 and out.removed == 0 and len(out.model) == len(room)
     assert torch.equal(out.model.means, room.means)
+
+
+def test_finetune_fits_the_photos_it_is_given() -> None:
+    from scar3d_core.update.compare import FinetuneConfig, finetune
+
+    cam, room, obj = _scene_with_object()
+    cams = _views(cam, 2)
+    with torch.no_grad():
+        photos = [rasterize(GaussianModel.cat([room, obj]), c).color.clamp(0, 1).float() for c in cams]
+        before = [psnr(rasterize(room, c).color.clamp(0, 1), p) for c, p in zip(cams, photos, strict=True)]
+    tuned = finetune(room, cams, photos, FinetuneConfig(iterations=60))
+    with torch.no_grad():
+        after = [psnr(rasterize(tuned, c).color.clamp(0, 1), p) for c, p in zip(cams, photos, strict=True)]
+    assert all(a > b + 1.0 for a, b in zip(after, before, strict=True)), (before, after)
+    assert not torch.equal(tuned.means, room.means)

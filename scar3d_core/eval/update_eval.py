@@ -1,0 +1,134 @@
+"""Scoring the scene update on a synthetic scenario's held-out post-change test views.
+
+Rows: the baseline G_pre as it is, ours (`update_scene` with the batch's detection), Post-on-Pre
+and Mixed (`update/compare.py`). Per test view: PSNR and SSIM of the full image, PSNR of the
+change-centric crop (the box around the ground-truth change, plus a margin) and PSNR of the
+unchanged pixels (no changed object there, and a margin around them). LPIPS needs network
+weights that cannot be downloaded here; it is not computed (`lpips` says why).
+A second batch -- the test views, which show the post-change scene -- is then run against the
+updated scene: nothing should be found where the update got it right.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor
+
+from scar3d_core.detect.components import dilate
+from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
+from scar3d_core.detect.result import removal_gaussians
+from scar3d_core.eval.metrics import psnr, ssim
+from scar3d_core.render import rasterize
+from scar3d_core.scene.bundle import Bundle
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.gaussians import GaussianModel
+from scar3d_core.scene.imageio import load_image
+from scar3d_core.synthetic.dataset import SyntheticScene
+from scar3d_core.update.compare import FinetuneConfig, finetune
+from scar3d_core.update.scene_update import UpdateConfig, UpdateView, update_scene
+
+LPIPS_NOTE = "not computed: LPIPS needs pretrained network weights, which are not available offline here"
+
+
+@dataclass(frozen=True)
+class UpdateEvalConfig:
+    """What the update evaluation runs."""
+
+    update: UpdateConfig = field(default_factory=UpdateConfig)
+    """Our update."""
+    finetune: FinetuneConfig = field(default_factory=FinetuneConfig)
+    """Post-on-Pre and Mixed."""
+    crop_margin: int = 8
+    """Pixels added around the ground-truth change box for the change-centric crop."""
+    unchanged_margin: int = 3
+    """Pixels this close to a ground-truth change do not count as unchanged."""
+    rows: tuple[str, ...] = ("baseline", "ours", "post_on_pre", "mixed")
+    """Rows to run."""
+
+
+def _view_scores(image: Tensor, truth: Tensor, change: Tensor, cfg: UpdateEvalConfig) -> dict[str, float]:
+    out = {"psnr": psnr(image, truth), "ssim": ssim(image, truth)}
+    if bool(change.any()):
+        ys, xs = torch.nonzero(change, as_tuple=True)
+        m = cfg.crop_margin
+        y0, y1 = max(int(ys.min()) - m, 0), min(int(ys.max()) + m + 1, change.shape[0])
+        x0, x1 = max(int(xs.min()) - m, 0), min(int(xs.max()) + m + 1, change.shape[1])
+        out["crop_psnr"] = psnr(image[y0:y1, x0:x1], truth[y0:y1, x0:x1])
+    unchanged = ~dilate(change, cfg.unchanged_margin)
+    if bool(unchanged.any()):
+        out["unchanged_psnr"] = psnr(image, truth, unchanged)
+    return out
+
+
+def score_model(model: GaussianModel, cameras: list[Camera], photos: list[Tensor], changes: list[Tensor],
+                cfg: UpdateEvalConfig) -> dict[str, float]:  # fmt: skip
+    """Mean scores over test views (photos [H, W, 3], ground-truth change masks [H, W] bool)."""
+    per: dict[str, list[float]] = {}
+    for cam, photo, change in zip(cameras, photos, changes, strict=True):
+        with torch.no_grad():
+            image = rasterize(model, cam, config=cfg.update.raster).color.clamp(0, 1).to(photo.dtype)
+        for k, v in _view_scores(image, photo, change, cfg).items():
+            per.setdefault(k, []).append(v)
+    return {k: float(np.mean(v)) for k, v in per.items()}
+
+
+def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[str, Camera],
+                    detection: DetectionResult, photos: list[Tensor], config: UpdateEvalConfig | None = None,
+                    say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
+    """Run and score the update rows for one scenario.
+
+    Args:
+        test_cameras: the scenario's test cameras in the bundle's frame, by view name.
+        detection: the batch's detection (its views in the order of `photos`, the post photos).
+    """
+    cfg = config or UpdateEvalConfig()
+    tell = say or (lambda text: None)
+    names = scene.splits["test"]
+    cams = [test_cameras[n] for n in names]
+    truth = [load_image(scene.root / "test" / "images" / f"{n}.png") for n in names]
+    changes = [
+        (load_image(scene.root / "test" / "masks" / f"{n}_addition.png")[..., 0] > 0.5)
+        | (load_image(scene.root / "test" / "masks" / f"{n}_removal.png")[..., 0] > 0.5)
+        for n in names
+    ]
+    post_cams = [v.camera for v in detection.views]
+    models: dict[str, GaussianModel] = {}
+    seconds: dict[str, float] = {}
+    extra: dict[str, Any] = {}
+    for row in cfg.rows:
+        t0 = time.perf_counter()
+        if row == "baseline":
+            models[row] = bundle.model
+        elif row == "ours":
+            pairs = zip(detection.views, photos, strict=True)
+            views = [UpdateView(v.camera, p, v.addition, v.removal) for v, p in pairs]
+            parts = [ids for _, ids in removal_gaussians(detection)]
+            removed = torch.unique(torch.cat(parts)) if parts else torch.zeros(0, dtype=torch.int64)
+            result = update_scene(bundle.model, views, removed, cfg.update)
+            models[row] = result.model
+            extra["ours"] = result.to_dict()
+        elif row == "post_on_pre":
+            models[row] = finetune(bundle.model, post_cams, photos, cfg.finetune)
+        elif row == "mixed":
+            pre_cams = list(bundle.cameras)
+            pre_photos = [load_image(bundle.image_path(c.name)) for c in pre_cams]
+            models[row] = finetune(bundle.model, pre_cams + post_cams, pre_photos + photos, cfg.finetune)
+        else:
+            raise ValueError(f"unknown update row {row!r}: use baseline, ours, post_on_pre or mixed")
+        seconds[row] = time.perf_counter() - t0
+        tell(f"  update {row}: {seconds[row]:.0f} s")
+    scores = {row: score_model(m, cams, truth, changes, cfg) for row, m in models.items()}
+    out: dict[str, Any] = {"scores": scores, "seconds": seconds, "lpips": LPIPS_NOTE, **extra}
+    if "ours" in models:  # a second batch of the post-change scene against the updated one
+        second = detect_changes(models["ours"], list(zip(cams, truth, strict=True)), DetectConfig())
+        out["second_batch_objects"] = len(second.objects)
+        if "baseline" in models:
+            first = detect_changes(models["baseline"], list(zip(cams, truth, strict=True)), DetectConfig())
+            out["second_batch_objects_on_baseline"] = len(first.objects)
+    return out

@@ -1,0 +1,80 @@
+"""The paper's comparison updates (ALGORITHM.md section 6): Post-on-Pre and Mixed.
+
+Both fine-tune every Gaussian of G_pre with the full-image loss, no masks:
+- Post-on-Pre: on the post-change photos only;
+- Mixed: on the baseline's pre-change photos and the post-change photos together (the paper trains
+  from scratch on both sets; on a CPU we start from G_pre, the same budget as Post-on-Pre).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor
+
+from scar3d_core.eval.metrics import ssim_map
+from scar3d_core.render import rasterize
+from scar3d_core.render.config import RasterConfig
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.gaussians import GaussianModel
+
+
+@dataclass(frozen=True)
+class FinetuneConfig:
+    """Fine-tuning the whole scene (the comparison rows)."""
+
+    iterations: int = 300
+    """Steps (one photo per step)."""
+    lambda_dssim: float = 0.2
+    """Weight of (1 - SSIM); the rest is L1."""
+    lr_means: float = 1.6e-5
+    """Learning rate of the centres, times the scene extent (the baseline's final-phase rate scale)."""
+    lr_sh_dc: float = 2.5e-3
+    """Learning rate of the base colour (higher SH bands: / 20)."""
+    lr_opacity: float = 0.05
+    """Learning rate of the opacity logits."""
+    lr_scales: float = 5e-3
+    """Learning rate of the log-scales."""
+    lr_quats: float = 1e-3
+    """Learning rate of the rotations."""
+    raster: RasterConfig = field(default_factory=lambda: RasterConfig(backend="cpu"))
+    """Rendering settings."""
+    seed: int = 0
+    """Random seed (photo order)."""
+
+
+def finetune(
+    model: GaussianModel,
+    cameras: list[Camera],
+    photos: list[Tensor],
+    config: FinetuneConfig | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> GaussianModel:
+    """Every Gaussian of `model` optimised on photos [H, W, 3] seen by `cameras` (same order)."""
+    cfg = config or FinetuneConfig()
+    if len(cameras) != len(photos) or not cameras:
+        raise ValueError("finetune needs one photo per camera and at least one camera")
+    centres = torch.stack([c.center.double() for c in cameras])
+    extent = float(torch.linalg.norm(centres - centres.mean(0), dim=1).max()) * 1.1 or 1.0
+    params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in model.parameters().items()}
+    lrs = {"means": cfg.lr_means * extent, "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
+           "opacity_logits": cfg.lr_opacity, "sh": cfg.lr_sh_dc}  # fmt: skip
+    opt = torch.optim.Adam([{"params": [p], "lr": lrs[k]} for k, p in params.items()], eps=1e-15)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    for step in range(cfg.iterations):
+        k = int(torch.randint(len(cameras), (1,), generator=gen))
+        photo = photos[k].to(model.dtype)
+        out = rasterize(GaussianModel(**params), cameras[k], config=cfg.raster)
+        loss = (1 - cfg.lambda_dssim) * (out.color - photo).abs().mean() + cfg.lambda_dssim * (
+            1 - ssim_map(out.color, photo).mean()
+        )
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if params["sh"].grad is not None and params["sh"].shape[1] > 1:
+            params["sh"].grad[:, 1:] /= 20.0
+        opt.step()
+        if progress is not None and step % 25 == 0:
+            progress(step / cfg.iterations)
+    return GaussianModel(**{k: v.detach() for k, v in params.items()})
