@@ -250,22 +250,25 @@ def crop_camera(camera: Camera, mask: Tensor, margin: int) -> tuple[Camera, tupl
 
 def _fit(base: GaussianModel, seeds: GaussianModel, views: list[UpdateView], cfg: UpdateConfig,
          report: Callable[[float], None]) -> tuple[GaussianModel, int]:  # fmt: skip
-    """Optimise the seeds against the masked photos with the baseline frozen."""
+    """Optimise the seeds against the masked photos with the baseline frozen (seeds outside every
+    window only move through the selection afterwards)."""
     if len(seeds) == 0 or cfg.iterations <= 0:
         return seeds, 0
-    crops = []
+    crops = []  # one window per connected part of each view's loss region
     for view in views:
         region = dilate(view.change, cfg.loss_dilation)
-        cam, (y0, y1, x0, x1) = crop_camera(view.camera, region, cfg.crop_margin)
-        with torch.no_grad():  # the frozen Gaussians that reach the window
-            seen = rasterize(base, cam, config=cfg.raster).visible
-        frozen = base.subset(torch.nonzero(seen).squeeze(1))
-        with torch.no_grad():
-            before = rasterize(frozen, cam, config=cfg.raster).color
-        inside = region[y0:y1, x0:x1]
-        target = torch.where(inside[..., None], view.photo[y0:y1, x0:x1].to(base.dtype), before)
-        weight = torch.where(inside, 1.0, cfg.outside_weight).to(base.dtype)
-        crops.append((cam, target, weight, frozen))
+        labels, count = label(region)
+        for c in range(1, count + 1):
+            cam, (y0, y1, x0, x1) = crop_camera(view.camera, labels == c, cfg.crop_margin)
+            with torch.no_grad():  # the frozen Gaussians that reach the window
+                seen = rasterize(base, cam, config=cfg.raster).visible
+            frozen = base.subset(torch.nonzero(seen).squeeze(1))
+            with torch.no_grad():
+                before = rasterize(frozen, cam, config=cfg.raster).color
+            inside = region[y0:y1, x0:x1]
+            target = torch.where(inside[..., None], view.photo[y0:y1, x0:x1].to(base.dtype), before)
+            weight = torch.where(inside, 1.0, cfg.outside_weight).to(base.dtype)
+            crops.append((cam, target, weight, frozen))
     depth = float(torch.linalg.norm(seeds.means - views[0].camera.center.to(seeds.dtype), dim=1).median())
     params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in seeds.parameters().items()}
     lrs = {"means": cfg.lr_means * depth, "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
