@@ -59,14 +59,15 @@ def main() -> None:
         f"{args.iterations} update steps. Wall times of the CLI commands (process start and model loading "
         "included); detection's time includes registering the batch.",
         "",
-        "| scenario | detect (s) | of which registration / detection (s) | update (s) | seed / fit / select (s) "
-        "| Gaussians removed / seeded / added |",
+        "| scenario | detect (s) | of which registration / detection (s) | update (s) "
+        "| seed / fit / select (s) | Gaussians removed / seeded / added |",
         "|---|---|---|---|---|---|",
     ]
     for name, t_detect, det, t_update, info in rows:
         s = info["seconds"]
         lines.append(
-            f"| {name} | {t_detect:.1f} | {det.get('registration', 0):.1f} / {det.get('total_detection', 0):.1f} | "
+            f"| {name} | {t_detect:.1f} | "
+            f"{det.get('registration', 0):.1f} / {det.get('total_detection', 0):.1f} | "
             f"{t_update:.1f} | {s.get('seed', 0):.1f} / {s.get('fit', 0):.1f} / {s.get('select', 0):.1f} | "
             f"{info['removed']} / {info['seeded']} / {info['added']} |"
         )
