@@ -77,3 +77,11 @@ def test_object_labels_follow_the_majority_of_their_pixels() -> None:
     gr[0, 2] = True
     assert object_label_accuracy([owner], {1: "addition", 2: "removal"}, [ga], [gr]) == (1, 1)
     assert object_label_accuracy([owner], {1: "removal", 2: "removal"}, [ga], [gr]) == (0, 1)
+
+
+def test_a_control_suite_prints_only_the_control_table() -> None:
+    control = {"false_positive_rate": 0.0, "views": 0, "objects": [], **_scores(0.0)}
+    result = {"rows": ["full"], "scenarios": {"room1_none": {"registered": 8, "photos": 8, "full": control}}}
+    text = markdown(result)
+    assert text.startswith("Control batches") and "| room1_none | 8/8 | 0.00% / 0 |" in text
+    assert "| method |" not in text

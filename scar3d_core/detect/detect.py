@@ -34,9 +34,16 @@ from scar3d_core.detect.difference import (
     signed_distance,
 )
 from scar3d_core.detect.encoders import make_encoder
+from scar3d_core.detect.hull import HullConfig, hull_search
 from scar3d_core.detect.interfaces import FeatureEncoder, Segmenter
-from scar3d_core.detect.reference import BaselinePhotos, ReferenceConfig, reference_images, surface_depth
-from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, make_regions
+from scar3d_core.detect.reference import (
+    BaselinePhotos,
+    ReferenceConfig,
+    backproject,
+    reference_images,
+    surface_depth,
+)
+from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, cluster, make_regions
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.render import rasterize, render_values
 from scar3d_core.render.config import RasterConfig
@@ -70,6 +77,19 @@ class DetectConfig:
     component_support: float = 0.05
     """A component of the 2D mask M is kept when some region's Gaussians render at least this mean
     share of it (multi-view support); it takes that region's label. 0 keeps every component."""
+    hull_additions: bool = True
+    """Components of M that no region supports become additions when they are consistent across
+    views along their rays and stand in front of the surface around them (`hull.py`): an added
+    object has no baseline Gaussians to vote on, only background that differs from view to view."""
+    hull: HullConfig = field(default_factory=HullConfig)
+    """The depth search of `hull_additions`."""
+    hull_support: float = 0.6
+    """... a component is consistent when, at the median of its pixels, at least this share of the
+    other views that see the best point along the ray have it inside their mask M ..."""
+    hull_min_seen: int = 2
+    """... and at least this many other views see it."""
+    hull_stride: int = 2
+    """Every this-many-th pixel of a component (along each axis) is tested."""
     min_views: int = 2
     """A change object must own pixels in at least this many views of the batch (fewer when the
     batch is smaller); single-view evidence is a render artefact more often than a change."""
@@ -247,6 +267,8 @@ def detect_changes(
     if cfg.direction == "depth":
         _direction_by_depth(components, depths, shares, regions, cfg)
     objects = _masks(results, masks, components, shares, regions, cfg)
+    if cfg.stage == "full" and cfg.hull_additions:
+        objects += _hull_additions(results, masks, components, depths, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
     if segmenter is not None:
         from scar3d_core.detect.validate import ValidateConfig, validate
@@ -365,3 +387,68 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
                             len(r.kept) if r.label == REMOVAL else len(r.members), seen[r.id])
                for r in regions if seen[r.id]]  # fmt: skip
     return objects, seen
+
+
+def _hull_additions(
+    results: list[ViewResult],
+    masks: list[Tensor],
+    components: list[tuple[Tensor, int]],
+    depths: list[Tensor],
+    objects: list[ChangeObject],
+    cfg: DetectConfig,
+) -> list[ChangeObject]:
+    """Additions found by multi-view consistency among the components of M no region took."""
+    accepted: list[tuple[int, Tensor, Tensor]] = []  # (view index, component mask, hull points)
+    s = cfg.hull_stride
+    for k, (view, (labels, count), depth) in enumerate(zip(results, components, depths, strict=True)):
+        others = [(r.camera, m) for j, (r, m) in enumerate(zip(results, masks, strict=True)) if j != k]
+        if not others:
+            break
+        owner = view.owner if view.owner is not None else torch.full_like(labels, -1)
+        for c in range(1, count + 1):
+            comp = labels == c
+            if bool((owner[comp] >= 0).any()):
+                continue
+            ring = dilate(comp, cfg.ring_width) & ~dilate(comp, 1) & (depth > 0)
+            if not bool(ring.any()):
+                continue
+            surface = float(depth[ring].median())
+            grid = torch.zeros_like(comp)
+            grid[s // 2 :: s, s // 2 :: s] = True
+            pick = comp & grid
+            if not bool(pick.any()):
+                continue
+            points = backproject(view.camera, torch.full_like(depth, surface))[pick]
+            best, score, seen = hull_search(view.camera, points, others, cfg.hull)
+            z = view.camera.project(best)[1]
+            if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen
+                    and float(z.median()) < surface * (1 - cfg.depth_step)):  # fmt: skip
+                accepted.append((k, comp, best))
+    if not accepted:
+        return []
+    points = torch.cat([p for _, _, p in accepted])
+    scale = float(torch.cat([results[k].camera.project(p)[1] for k, _, p in accepted]).median())
+    groups = cluster(points, cfg.regions.voxel_fraction * scale * 3)
+    sizes = torch.tensor([len(p) for _, _, p in accepted])
+    part_of = torch.repeat_interleave(torch.arange(len(accepted)), sizes)
+    next_id = max([o.id for o in objects], default=-1) + 1
+    found = []
+    for g in torch.unique(groups).tolist():
+        parts = sorted(set(part_of[groups == g].tolist()))
+        views = sorted({accepted[i][0] for i in parts})
+        if len(views) < min(cfg.min_views, len(results)):
+            continue
+        member = points[groups == g]
+        obj = ChangeObject(next_id, ADDITION, member.min(0).values.tolist(), member.max(0).values.tolist(),
+                           0.0, 0, [results[k].name for k in views])  # fmt: skip
+        for i in parts:
+            k, comp, _ = accepted[i]
+            view = results[k]
+            add = comp & ~dilate(view.removal, cfg.removal_margin)
+            view.addition = view.addition | add
+            assert view.owner is not None
+            view.owner = torch.where(add, next_id, view.owner)
+            view.regions.append({"object": next_id, "label": ADDITION, "pixels": int(add.sum())})
+        found.append(obj)
+        next_id += 1
+    return found

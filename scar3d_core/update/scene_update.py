@@ -27,6 +27,7 @@ import torch
 from torch import Tensor
 
 from scar3d_core.detect.components import dilate, label
+from scar3d_core.detect.hull import HullConfig, hull_search
 from scar3d_core.detect.reference import backproject, surface_depth
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.eval.metrics import ssim_map
@@ -54,12 +55,9 @@ class UpdateConfig:
     """Initial size of a new Gaussian, in seed-grid cells at its depth."""
     ring_width: int = 6
     """The unchanged surface around a mask component is read in a ring this many pixels wide."""
-    hull_depths: int = 32
-    """An addition's seed depth is searched among this many depths between `hull_near` x and 1 x
-    the surrounding surface's depth: the one whose point falls inside the addition masks of the
-    most other views that see it (the middle of the best interval: a visual hull along the ray)."""
-    hull_near: float = 0.3
-    """Nearest searched depth, as a fraction of the surrounding surface's depth."""
+    hull: HullConfig = field(default_factory=HullConfig)
+    """An addition's seed depth is searched along its ray up to the surrounding surface's depth:
+    the point inside the addition masks of the most other views that see it (`detect/hull.py`)."""
     loss_dilation: int = 3
     """The loss covers the change masks dilated by this many pixels (edges of the new content)."""
     crop_margin: int = 8
@@ -190,8 +188,9 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Ga
         points = backproject(cam, seed_depth)[pick]
         additions = view.addition[pick]
         if bool(additions.any()):
-            others = [v for v in views if v is not view]
-            points[additions] = _hull_points(cam, points[additions], others, cfg)
+            others = [(v.camera, v.addition) for v in views if v is not view]
+            if others:
+                points[additions] = hull_search(cam, points[additions], others, cfg.hull)[0]
             seed_depth[pick] = cam.project(points)[1]
         means.append(points)
         colors.append(view.photo[pick].double())
@@ -211,32 +210,6 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Ga
         torch.full((n,), logit, dtype=dtype),
         sh,
     )
-
-
-def _hull_points(camera: Camera, points: Tensor, others: list[UpdateView], cfg: UpdateConfig) -> Tensor:
-    """Move seed points [P, 3] along their rays from `camera` to the depth most consistent with
-    the other views' addition masks (see `UpdateConfig.hull_depths`). -> [P, 3]"""
-    if not others:
-        return points
-    centre = camera.center.to(points.dtype)
-    scales = torch.linspace(cfg.hull_near, 1.0, cfg.hull_depths, dtype=points.dtype)
-    candidates = centre + (points - centre)[:, None, :] * scales[None, :, None]  # [P, D, 3]
-    hits = torch.zeros(candidates.shape[:2], dtype=points.dtype)
-    seen = torch.zeros_like(hits)
-    for view in others:
-        cam = view.camera
-        uv, z = cam.project(candidates.reshape(-1, 3))
-        u, v = uv[:, 0].floor().long(), uv[:, 1].floor().long()
-        inside = (z > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
-        mask = torch.zeros_like(inside)
-        mask[inside] = view.addition[v[inside], u[inside]]
-        hits += mask.reshape(hits.shape).to(hits.dtype)
-        seen += inside.reshape(hits.shape).to(hits.dtype)
-    score = torch.where(seen > 0, hits / seen.clamp_min(1), torch.zeros_like(hits))
-    best = score >= score.max(1, keepdim=True).values - 1e-9  # [P, D]
-    idx = torch.arange(cfg.hull_depths, dtype=points.dtype).expand_as(best)
-    middle = torch.where(best, idx, torch.nan).nanmedian(1).values.round().long()  # middle of the best depths
-    return candidates[torch.arange(len(points)), middle]
 
 
 def crop_camera(camera: Camera, mask: Tensor, margin: int) -> tuple[Camera, tuple[int, int, int, int]]:

@@ -61,3 +61,28 @@ def test_background_hidden_from_the_neighbour_is_not_trusted() -> None:
     assert int(hidden.sum()) > 20, "the geometry must put some background behind the object"
     assert not bool(ok[hidden].any())
     assert bool(ok[on_room & ~hidden].any())
+
+
+def test_hull_search_finds_the_object_in_front_of_the_background() -> None:
+    from scar3d_core.detect.hull import HullConfig, hull_search
+    from scar3d_core.render import render_values
+
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    cams = _views(cam, 4)
+    values = torch.zeros(len(scene), 1)
+    values[len(room) :] = 1.0
+    masks = [render_values(scene, c, values)[0][..., 0] > 0.5 for c in cams]
+    with torch.no_grad():
+        full = rasterize(scene, cams[0])
+        background = rasterize(room, cams[0])
+    pick = masks[0] & (full.alpha > 0.9)
+    points = backproject(cams[0], background.depth.double())[pick]  # on the wall behind the cube
+    best, score, seen = hull_search(
+        cams[0], points, list(zip(cams[1:], masks[1:], strict=True)), HullConfig()
+    )
+    z = cams[0].project(best)[1]
+    # Inside every other view's mask (the visual hull of narrow views is long along the ray) and
+    # well in front of the wall the search started from.
+    assert float(score.median()) > 0.9 and float(seen.median()) == 3
+    assert float((background.depth.double()[pick] - z).median()) > 0.3

@@ -1,0 +1,62 @@
+"""Multi-view consistency along viewing rays: a visual hull search for added objects.
+
+An added object has no Gaussians in the baseline, so voting on the baseline sees it only through
+the background behind it, which a different part of the background in every view. What the views
+do share is the object itself: along the ray of one of its pixels there is a depth whose point
+falls inside the change masks of the other views that see it. `hull_search` finds that depth
+among candidates between `near` x and 1 x a reference depth (the surface around the change);
+detection accepts a 2D component as an addition when its points are consistent in other views
+and stand in front of that surface, and the scene update seeds new Gaussians there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from scar3d_core.scene.camera import Camera
+
+
+@dataclass(frozen=True)
+class HullConfig:
+    """The depth search along rays."""
+
+    depths: int = 32
+    """Candidate depths per ray, between `near` and 1 times the reference depth."""
+    near: float = 0.3
+    """Nearest candidate, as a fraction of the reference depth."""
+
+
+def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tensor]],
+                config: HullConfig) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+    """For rays from `camera` through points [P, 3] (at the reference depth), the most consistent depth.
+
+    Args:
+        others: (camera, mask [H, W] bool) of the other views.
+    Returns:
+        best [P, 3] points (the middle of the best-scoring candidates), score [P] (share of the
+        other views that see the best point and have it inside their mask) and seen [P] (how many
+        other views see it).
+    """
+    centre = camera.center.to(points.dtype)
+    scales = torch.linspace(config.near, 1.0, config.depths, dtype=points.dtype)
+    candidates = centre + (points - centre)[:, None, :] * scales[None, :, None]  # [P, D, 3]
+    hits = torch.zeros(candidates.shape[:2], dtype=points.dtype)
+    seen = torch.zeros_like(hits)
+    for cam, mask in others:
+        uv, z = cam.project(candidates.reshape(-1, 3))
+        u, v = uv[:, 0].floor().long(), uv[:, 1].floor().long()
+        inside = (z > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        inside_mask = torch.zeros_like(inside)
+        inside_mask[inside] = mask[v[inside], u[inside]]
+        hits += inside_mask.reshape(hits.shape).to(hits.dtype)
+        seen += inside.reshape(hits.shape).to(hits.dtype)
+    score = torch.where(seen > 0, hits / seen.clamp_min(1), torch.zeros_like(hits))
+    top = score.max(1, keepdim=True).values
+    best = score >= top - 1e-9  # [P, D]
+    idx = torch.arange(config.depths, dtype=points.dtype).expand_as(best)
+    middle = torch.where(best, idx, torch.nan).nanmedian(1).values.round().long()
+    rows = torch.arange(len(points))
+    return candidates[rows, middle], top[:, 0], seen[rows, middle]
