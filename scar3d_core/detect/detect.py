@@ -78,9 +78,11 @@ class DetectConfig:
     """A component of the 2D mask M is kept when some region's Gaussians render at least this mean
     share of it (multi-view support); it takes that region's label. 0 keeps every component."""
     hull_additions: bool = True
-    """Components of M that no region supports become additions when they are consistent across
-    views along their rays and stand in front of the surface around them (`hull.py`): an added
-    object has no baseline Gaussians to vote on, only background that differs from view to view."""
+    """Components of M that no region supports become change objects when they are consistent
+    across views along their rays and stand in front of the surface around them (`hull.py`): an
+    added object has no baseline Gaussians to vote on, only background that differs from view to
+    view. The depth cue (`depth_step`) labels them: removal when the baseline renders something
+    nearer than the surroundings there, else addition."""
     hull: HullConfig = field(default_factory=HullConfig)
     """The depth search of `hull_additions`."""
     hull_support: float = 0.6
@@ -90,6 +92,9 @@ class DetectConfig:
     """... and at least this many other views see it."""
     hull_stride: int = 2
     """Every this-many-th pixel of a component (along each axis) is tested."""
+    hull_cluster_cells: float = 3.0
+    """Accepted components whose hull points lie within this many region voxels
+    (`regions.voxel_fraction` of the viewing depth) of each other form one change object."""
     min_views: int = 2
     """A change object must own pixels in at least this many views of the batch (fewer when the
     batch is smaller); single-view evidence is a render artefact more often than a change."""
@@ -102,6 +107,9 @@ class DetectConfig:
     depth_step: float = 0.03
     """'depth': a region is a removal when, in the median view, its pixels render nearer than a
     ring around them by more than this fraction of the ring's depth."""
+    depth_quantile: float = 0.25
+    """'depth': the component's depth is this quantile of its pixels' depths (a removed object's
+    mask also covers its shadow, which lies on the surroundings; the object part is nearer)."""
     median_depth: bool = True
     """'depth': compare the depth where transmittance crosses 0.5 (True) or the expected depth."""
     ring_width: int = 6
@@ -323,7 +331,8 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
             inside, around = inside[inside > 0], around[around > 0]
             if len(inside) and len(around):
                 ring_depth = float(around.median())
-                steps[best].append((ring_depth - float(inside.median())) / ring_depth)
+                near = float(torch.quantile(inside, cfg.depth_quantile))
+                steps[best].append((ring_depth - near) / ring_depth)
     for region, values_r in zip(regions, steps, strict=True):
         if values_r:
             step = float(torch.tensor(values_r).median())
@@ -398,7 +407,7 @@ def _hull_additions(
     cfg: DetectConfig,
 ) -> list[ChangeObject]:
     """Additions found by multi-view consistency among the components of M no region took."""
-    accepted: list[tuple[int, Tensor, Tensor]] = []  # (view index, component mask, hull points)
+    accepted: list[tuple[int, Tensor, Tensor, bool]] = []  # (view, component mask, hull points, removal?)
     s = cfg.hull_stride
     for k, (view, (labels, count), depth) in enumerate(zip(results, components, depths, strict=True)):
         others = [(r.camera, m) for j, (r, m) in enumerate(zip(results, masks, strict=True)) if j != k]
@@ -423,13 +432,18 @@ def _hull_additions(
             z = view.camera.project(best)[1]
             if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen
                     and float(z.median()) < surface * (1 - cfg.depth_step)):  # fmt: skip
-                accepted.append((k, comp, best))
+                inside = depth[comp]
+                inside = inside[inside > 0]
+                # The depth cue decides the direction: an object the baseline still renders stands in
+                # front of its surroundings (a removal); behind an added one it shows the background.
+                gone = len(inside) > 0 and (surface - float(inside.median())) / surface > cfg.depth_step
+                accepted.append((k, comp, best, gone))
     if not accepted:
         return []
-    points = torch.cat([p for _, _, p in accepted])
-    scale = float(torch.cat([results[k].camera.project(p)[1] for k, _, p in accepted]).median())
-    groups = cluster(points, cfg.regions.voxel_fraction * scale * 3)
-    sizes = torch.tensor([len(p) for _, _, p in accepted])
+    points = torch.cat([p for _, _, p, _ in accepted])
+    scale = float(torch.cat([results[k].camera.project(p)[1] for k, _, p, _ in accepted]).median())
+    groups = cluster(points, cfg.regions.voxel_fraction * scale * cfg.hull_cluster_cells)
+    sizes = torch.tensor([len(p) for _, _, p, _ in accepted])
     part_of = torch.repeat_interleave(torch.arange(len(accepted)), sizes)
     next_id = max([o.id for o in objects], default=-1) + 1
     found = []
@@ -439,16 +453,23 @@ def _hull_additions(
         if len(views) < min(cfg.min_views, len(results)):
             continue
         member = points[groups == g]
-        obj = ChangeObject(next_id, ADDITION, member.min(0).values.tolist(), member.max(0).values.tolist(),
+        removal_px = sum(int(accepted[i][1].sum()) for i in parts if accepted[i][3])
+        total_px = sum(int(accepted[i][1].sum()) for i in parts)
+        kind = REMOVAL if 2 * removal_px > total_px else ADDITION
+        obj = ChangeObject(next_id, kind, member.min(0).values.tolist(), member.max(0).values.tolist(),
                            0.0, 0, [results[k].name for k in views])  # fmt: skip
         for i in parts:
-            k, comp, _ = accepted[i]
+            k, comp = accepted[i][0], accepted[i][1]
             view = results[k]
-            add = comp & ~dilate(view.removal, cfg.removal_margin)
-            view.addition = view.addition | add
+            if kind == REMOVAL:
+                px = comp
+                view.removal = view.removal | px
+            else:
+                px = comp & ~dilate(view.removal, cfg.removal_margin)
+                view.addition = view.addition | px
             assert view.owner is not None
-            view.owner = torch.where(add, next_id, view.owner)
-            view.regions.append({"object": next_id, "label": ADDITION, "pixels": int(add.sum())})
+            view.owner = torch.where(px, next_id, view.owner)
+            view.regions.append({"object": next_id, "label": kind, "pixels": int(px.sum())})
         found.append(obj)
         next_id += 1
     return found

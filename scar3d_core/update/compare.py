@@ -32,7 +32,11 @@ class FinetuneConfig:
     lr_means: float = 1.6e-5
     """Learning rate of the centres, times the scene extent (the baseline's final-phase rate scale)."""
     lr_sh_dc: float = 2.5e-3
-    """Learning rate of the base colour (higher SH bands: / 20)."""
+    """Learning rate of the base colour."""
+    lr_sh_rest_factor: float = 1.0 / 20.0
+    """The higher SH bands learn at this fraction of it (their gradients are scaled)."""
+    extent_margin: float = 1.1
+    """The scene extent (scales the centres' rate) is the cameras' radius times this, as 3DGS."""
     lr_opacity: float = 0.05
     """Learning rate of the opacity logits."""
     lr_scales: float = 5e-3
@@ -57,7 +61,7 @@ def finetune(
     if len(cameras) != len(photos) or not cameras:
         raise ValueError("finetune needs one photo per camera and at least one camera")
     centres = torch.stack([c.center.double() for c in cameras])
-    extent = float(torch.linalg.norm(centres - centres.mean(0), dim=1).max()) * 1.1 or 1.0
+    extent = float(torch.linalg.norm(centres - centres.mean(0), dim=1).max()) * cfg.extent_margin or 1.0
     params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in model.parameters().items()}
     lrs = {"means": cfg.lr_means * extent, "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
            "opacity_logits": cfg.lr_opacity, "sh": cfg.lr_sh_dc}  # fmt: skip
@@ -73,7 +77,7 @@ def finetune(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if params["sh"].grad is not None and params["sh"].shape[1] > 1:
-            params["sh"].grad[:, 1:] /= 20.0
+            params["sh"].grad[:, 1:] *= cfg.lr_sh_rest_factor
         opt.step()
         if progress is not None and step % 25 == 0:
             progress(step / cfg.iterations)

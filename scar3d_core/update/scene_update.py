@@ -55,6 +55,8 @@ class UpdateConfig:
     """Initial size of a new Gaussian, in seed-grid cells at its depth."""
     ring_width: int = 6
     """The unchanged surface around a mask component is read in a ring this many pixels wide."""
+    opaque_alpha: float = 0.5
+    """... on the pixels the baseline renders at least this opaque."""
     hull: HullConfig = field(default_factory=HullConfig)
     """An addition's seed depth is searched along its ray up to the surrounding surface's depth:
     the point inside the addition masks of the most other views that see it (`detect/hull.py`)."""
@@ -169,7 +171,7 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Ga
         with torch.no_grad():
             ren = rasterize(base, cam, config=cfg.raster)
         depth = surface_depth(ren).double()
-        opaque = ren.alpha >= 0.5
+        opaque = ren.alpha >= cfg.opaque_alpha
         labels, count = label(view.change)
         seed_depth = torch.zeros_like(depth)
         for c in range(1, count + 1):
