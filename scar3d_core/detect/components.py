@@ -54,3 +54,15 @@ def dilate(mask: Tensor, radius: int) -> Tensor:
 def erode(mask: Tensor, radius: int) -> Tensor:
     """Binary erosion of a bool mask [H, W] by a (2r+1) square."""
     return ~dilate(~mask, radius) if radius > 0 else mask
+
+
+def ring(mask: Tensor, width: int) -> Tensor:
+    """The band [H, W] bool of `width` pixels around a bool mask [H, W], one pixel clear of it."""
+    return dilate(mask, width) & ~dilate(mask, 1)
+
+
+def grid(like: Tensor, stride: int) -> Tensor:
+    """Every `stride`-th pixel along each axis (from stride // 2) as a bool mask shaped like [H, W]."""
+    out = torch.zeros(like.shape, dtype=torch.bool)
+    out[stride // 2 :: stride, stride // 2 :: stride] = True
+    return out

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from scar3d_core.detect.components import dilate, label
+from scar3d_core.detect.components import dilate, grid, label, ring
 from scar3d_core.detect.difference import (
     DifferenceConfig,
     baseline_mask,
@@ -326,8 +326,7 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
             best = int(torch.argmax(support))
             if float(support[best]) < cfg.component_support:
                 continue
-            ring = dilate(comp, cfg.ring_width) & ~dilate(comp, 1)
-            inside, around = depth[comp], depth[ring]
+            inside, around = depth[comp], depth[ring(comp, cfg.ring_width)]
             inside, around = inside[inside > 0], around[around > 0]
             if len(inside) and len(around):
                 ring_depth = float(around.median())
@@ -414,20 +413,21 @@ def _hull_additions(
         if not others:
             break
         owner = view.owner if view.owner is not None else torch.full_like(labels, -1)
+        unit_rays = backproject(view.camera, torch.ones_like(depth))  # [H, W, 3] at depth 1, once per view
+        centre = view.camera.center.to(unit_rays.dtype)
+        sample_grid = grid(labels, s)
         for c in range(1, count + 1):
             comp = labels == c
             if bool((owner[comp] >= 0).any()):
                 continue
-            ring = dilate(comp, cfg.ring_width) & ~dilate(comp, 1) & (depth > 0)
-            if not bool(ring.any()):
+            around = ring(comp, cfg.ring_width) & (depth > 0)
+            if not bool(around.any()):
                 continue
-            surface = float(depth[ring].median())
-            grid = torch.zeros_like(comp)
-            grid[s // 2 :: s, s // 2 :: s] = True
-            pick = comp & grid
+            surface = float(depth[around].median())
+            pick = comp & sample_grid
             if not bool(pick.any()):
                 continue
-            points = backproject(view.camera, torch.full_like(depth, surface))[pick]
+            points = centre + surface * (unit_rays[pick] - centre)  # on the surface's depth
             best, score, seen = hull_search(view.camera, points, others, cfg.hull)
             z = view.camera.project(best)[1]
             if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen

@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
-from scar3d_core.eval.metrics import ssim_map
 from scar3d_core.render import rasterize
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
+from scar3d_core.update.scene_update import adam_over, photometric_loss
 
 
 @dataclass(frozen=True)
@@ -62,18 +62,15 @@ def finetune(
         raise ValueError("finetune needs one photo per camera and at least one camera")
     centres = torch.stack([c.center.double() for c in cameras])
     extent = float(torch.linalg.norm(centres - centres.mean(0), dim=1).max()) * cfg.extent_margin or 1.0
-    params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in model.parameters().items()}
-    lrs = {"means": cfg.lr_means * extent, "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
-           "opacity_logits": cfg.lr_opacity, "sh": cfg.lr_sh_dc}  # fmt: skip
-    opt = torch.optim.Adam([{"params": [p], "lr": lrs[k]} for k, p in params.items()], eps=1e-15)
+    params, opt = adam_over(model, {"means": cfg.lr_means * extent, "quats": cfg.lr_quats,
+                                    "log_scales": cfg.lr_scales, "opacity_logits": cfg.lr_opacity,
+                                    "sh": cfg.lr_sh_dc})  # fmt: skip
     gen = torch.Generator().manual_seed(cfg.seed)
     for step in range(cfg.iterations):
         k = int(torch.randint(len(cameras), (1,), generator=gen))
         photo = photos[k].to(model.dtype)
         out = rasterize(GaussianModel(**params), cameras[k], config=cfg.raster)
-        loss = (1 - cfg.lambda_dssim) * (out.color - photo).abs().mean() + cfg.lambda_dssim * (
-            1 - ssim_map(out.color, photo).mean()
-        )
+        loss = photometric_loss(out.color, photo, cfg.lambda_dssim)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if params["sh"].grad is not None and params["sh"].shape[1] > 1:

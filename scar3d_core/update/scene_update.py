@@ -26,7 +26,7 @@ from dataclasses import dataclass, field, replace
 import torch
 from torch import Tensor
 
-from scar3d_core.detect.components import dilate, label
+from scar3d_core.detect.components import dilate, grid, label, ring
 from scar3d_core.detect.hull import HullConfig, hull_search
 from scar3d_core.detect.reference import backproject, surface_depth
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
@@ -176,15 +176,12 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Ga
         seed_depth = torch.zeros_like(depth)
         for c in range(1, count + 1):
             comp = labels == c
-            ring = dilate(comp, cfg.ring_width) & ~dilate(comp, 1) & opaque & ~view.change
-            around = depth[ring]
+            around = depth[ring(comp, cfg.ring_width) & opaque & ~view.change]
             if len(around) == 0:
                 around = depth[comp & opaque]
             if len(around):
                 seed_depth[comp] = float(around.median())
-        grid = torch.zeros_like(view.change)
-        grid[s // 2 :: s, s // 2 :: s] = True
-        pick = grid & view.change & (seed_depth > 0)
+        pick = grid(view.change, s) & view.change & (seed_depth > 0)
         if not bool(pick.any()):
             continue
         points = backproject(cam, seed_depth)[pick]
@@ -212,6 +209,26 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Ga
         torch.full((n,), logit, dtype=dtype),
         sh,
     )
+
+
+def adam_over(
+    model: GaussianModel, lrs: dict[str, float]
+) -> tuple[dict[str, torch.nn.Parameter], torch.optim.Adam]:
+    """Trainable copies of a model's parameters and an Adam with one group (learning rate) per parameter."""
+    params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in model.parameters().items()}
+    opt = torch.optim.Adam([{"params": [p], "lr": lrs[k]} for k, p in params.items()], eps=1e-15)
+    return params, opt
+
+
+def photometric_loss(
+    image: Tensor, target: Tensor, lambda_dssim: float, weight: Tensor | None = None
+) -> Tensor:
+    """(1 - lambda) L1 + lambda (1 - SSIM) of images [H, W, 3], as weighted means over pixels
+    (weight [H, W]; None: every pixel counts once)."""
+    w = torch.ones(image.shape[:2], dtype=image.dtype) if weight is None else weight
+    l1 = ((image - target).abs() * w[..., None]).sum() / (3 * w.sum()).clamp_min(1e-9)
+    dssim = ((1 - ssim_map(image, target)) * w).sum() / w.sum().clamp_min(1e-9)
+    return (1 - lambda_dssim) * l1 + lambda_dssim * dssim
 
 
 def crop_camera(camera: Camera, mask: Tensor, margin: int) -> tuple[Camera, tuple[int, int, int, int]]:
@@ -245,10 +262,9 @@ def _fit(base: GaussianModel, seeds: GaussianModel, views: list[UpdateView], cfg
             weight = torch.where(inside, 1.0, cfg.outside_weight).to(base.dtype)
             crops.append((cam, target, weight, frozen))
     depth = float(torch.linalg.norm(seeds.means - views[0].camera.center.to(seeds.dtype), dim=1).median())
-    params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in seeds.parameters().items()}
-    lrs = {"means": cfg.lr_means * depth, "quats": cfg.lr_quats, "log_scales": cfg.lr_scales,
-           "opacity_logits": cfg.lr_opacity, "sh": cfg.lr_sh_dc}  # fmt: skip
-    opt = torch.optim.Adam([{"params": [p], "lr": lrs[k]} for k, p in params.items()], eps=1e-15)
+    params, opt = adam_over(seeds, {"means": cfg.lr_means * depth, "quats": cfg.lr_quats,
+                                    "log_scales": cfg.lr_scales, "opacity_logits": cfg.lr_opacity,
+                                    "sh": cfg.lr_sh_dc})  # fmt: skip
     gen = torch.Generator().manual_seed(cfg.seed)
     start = time.perf_counter()
     done = 0
@@ -258,9 +274,7 @@ def _fit(base: GaussianModel, seeds: GaussianModel, views: list[UpdateView], cfg
         cam, target, weight, frozen = crops[int(torch.randint(len(crops), (1,), generator=gen))]
         current = GaussianModel(**params)
         out = rasterize(GaussianModel.cat([frozen, current]), cam, config=cfg.raster)
-        l1 = ((out.color - target).abs() * weight[..., None]).sum() / (3 * weight.sum()).clamp_min(1e-9)
-        dssim = ((1 - ssim_map(out.color, target)) * weight).sum() / weight.sum().clamp_min(1e-9)
-        loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * dssim
+        loss = photometric_loss(out.color, target, cfg.lambda_dssim, weight)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
