@@ -18,8 +18,8 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 lint: $(STAMP)
-	$(BIN)/ruff check $(PACKAGES) tests benchmarks
-	$(BIN)/ruff format --check $(PACKAGES) tests benchmarks
+	$(BIN)/ruff check $(PACKAGES) tests benchmarks migrations
+	$(BIN)/ruff format --check $(PACKAGES) tests benchmarks migrations
 
 typecheck: $(STAMP)
 	$(BIN)/mypy $(PACKAGES)

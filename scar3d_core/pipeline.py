@@ -50,6 +50,21 @@ class BaselineConfig:
     """Keep every n-th registered view out of training, for evaluation (0: train on all)."""
 
 
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Every stage of the service's jobs in one object; a JSON file of it (`config_from_dict`) is
+    what `SCAR3D_PIPELINE_CONFIG` names and what `scar3d ... --config` reads."""
+
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    """Building a baseline from dense photos (SfM + 3DGS training)."""
+    localize: LocalizeConfig = field(default_factory=LocalizeConfig)
+    """Registering a batch's photos against the latest version."""
+    detect: DetectConfig = field(default_factory=DetectConfig)
+    """Change detection on the registered photos."""
+    update: UpdateConfig = field(default_factory=UpdateConfig)
+    """The local scene update that makes the next version."""
+
+
 def build_baseline(
     images_dir: str | Path,
     out: str | Path,

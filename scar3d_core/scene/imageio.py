@@ -26,6 +26,16 @@ def save_image(path: str | os.PathLike[str], image: Tensor) -> Path:
     return out
 
 
+def encode_png(image: Tensor) -> bytes:
+    """An image [H, W, 3] (float in [0, 1]) or a mask [H, W] as the bytes of an 8-bit PNG."""
+    import io
+
+    array = image.detach().cpu().float().clamp(0.0, 1.0).numpy()
+    buffer = io.BytesIO()
+    Image.fromarray(np.round(array * 255.0).astype(np.uint8)).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
 def load_image(path: str | os.PathLike[str]) -> Tensor:
     """Read an image file as float32 RGB [H, W, 3] in [0, 1].
 

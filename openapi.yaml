@@ -1,0 +1,1114 @@
+openapi: 3.1.0
+info:
+  title: scar3d
+  description: 'Keeps 3D Gaussian Splatting models of real places up to date: upload
+    a site''s
+
+    baseline, then sparse batches of new photos; each batch job registers them, finds
+    added and removed
+
+    objects and commits the next scene version. Errors are RFC 9457 problem+json.'
+  version: 0.1.0
+paths:
+  /v1/sites:
+    get:
+      tags:
+      - sites
+      summary: List Sites
+      description: Every site (admin) or the key's own site.
+      operationId: list_sites_v1_sites_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                items:
+                  $ref: '#/components/schemas/SitePublic'
+                type: array
+                title: Response List Sites V1 Sites Get
+    post:
+      tags:
+      - sites
+      summary: Create Site
+      description: Create a site (admin key).
+      operationId: create_site_v1_sites_post
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/SiteCreate'
+        required: true
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SitePublic'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}:
+    get:
+      tags:
+      - sites
+      summary: Get Site
+      operationId: get_site_v1_sites__site__get
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SitePublic'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/versions:
+    get:
+      tags:
+      - versions
+      summary: List Versions
+      operationId: list_versions_v1_sites__site__versions_get
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/VersionPublic'
+                title: Response List Versions V1 Sites  Site  Versions Get
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/versions/{ref}:
+    get:
+      tags:
+      - versions
+      summary: Get Version
+      description: A version's metadata; `latest` follows the newest. ETag = the version
+        number.
+      operationId: get_version_v1_sites__site__versions__ref__get
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      - name: If-None-Match
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: If-None-Match
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VersionPublic'
+        '304':
+          description: Not modified
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/versions/{ref}/scene.ply:
+    get:
+      tags:
+      - versions
+      summary: Scene Ply
+      operationId: scene_ply_v1_sites__site__versions__ref__scene_ply_get
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/octet-stream: {}
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/versions/{ref}/cameras.json:
+    get:
+      tags:
+      - versions
+      summary: Cameras Json
+      operationId: cameras_json_v1_sites__site__versions__ref__cameras_json_get
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json: {}
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/versions/{ref}/bundle.zip:
+    get:
+      tags:
+      - versions
+      summary: Bundle Zip
+      description: The complete bundle (manifest, scene, cameras, sfm/, images/) as
+        one zip.
+      operationId: bundle_zip_v1_sites__site__versions__ref__bundle_zip_get
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/zip: {}
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/versions/{ref}/render:
+    get:
+      tags:
+      - versions
+      summary: Render
+      description: A PNG of the version's scene seen from one of its cameras.
+      operationId: render_v1_sites__site__versions__ref__render_get
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      - name: camera
+        in: query
+        required: true
+        schema:
+          type: string
+          description: Name of a camera in the version's cameras.json.
+          title: Camera
+        description: Name of a camera in the version's cameras.json.
+      - name: width
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: integer
+            maximum: 8192
+            minimum: 16
+          - type: 'null'
+          description: Output width (aspect kept).
+          title: Width
+        description: Output width (aspect kept).
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            image/png: {}
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/baseline:
+    post:
+      tags:
+      - batches
+      summary: Upload Baseline
+      description: 'Dense photos → a build job (SfM + training); or PLY + COLMAP model
+        + photos → an import job.
+
+        Either makes version 1 of the site.'
+      operationId: upload_baseline_v1_sites__site__baseline_post
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      - name: Idempotency-Key
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: 'Same key + same content: the same job; new content: 422.'
+          title: Idempotency-Key
+        description: 'Same key + same content: the same job; new content: 422.'
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              $ref: '#/components/schemas/Body_upload_baseline_v1_sites__site__baseline_post'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobPublic'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/batches:
+    post:
+      tags:
+      - batches
+      summary: Upload Batch
+      description: 'Sparse post-change photos → a batch job: register, detect, update,
+        commit the next version.'
+      operationId: upload_batch_v1_sites__site__batches_post
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      - name: Idempotency-Key
+        in: header
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: 'Same key + same content: the same job; new content: 422.'
+          title: Idempotency-Key
+        description: 'Same key + same content: the same job; new content: 422.'
+      requestBody:
+        required: true
+        content:
+          multipart/form-data:
+            schema:
+              $ref: '#/components/schemas/Body_upload_batch_v1_sites__site__batches_post'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobPublic'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}:
+    get:
+      tags:
+      - jobs
+      summary: Get Job
+      description: State, stage and progress; `Retry-After` while the job has not
+        finished.
+      operationId: get_job_v1_jobs__job_id__get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobPublic'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/cancel:
+    post:
+      tags:
+      - jobs
+      summary: Cancel Job
+      description: Cancel a queued job now; a running one stops at its next progress
+        report.
+      operationId: cancel_job_v1_jobs__job_id__cancel_post
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobPublic'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/sites/{site}/jobs:
+    get:
+      tags:
+      - jobs
+      summary: List Jobs
+      description: The site's jobs, newest first.
+      operationId: list_jobs_v1_sites__site__jobs_get
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      - name: state
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - enum:
+            - queued
+            - running
+            - succeeded
+            - failed
+            - cancelled
+            type: string
+          - type: 'null'
+          title: State
+      - name: limit
+        in: query
+        required: false
+        schema:
+          type: integer
+          maximum: 500
+          minimum: 1
+          default: 100
+          title: Limit
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/JobPublic'
+                title: Response List Jobs V1 Sites  Site  Jobs Get
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/result:
+    get:
+      tags:
+      - jobs
+      summary: Job Result
+      description: 'Per view: registration status, pose, mask URLs, labelled regions;
+        change objects; the new version.'
+      operationId: job_result_v1_jobs__job_id__result_get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: object
+                additionalProperties: true
+                title: Response Job Result V1 Jobs  Job Id  Result Get
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/views/{name}/{kind}.png:
+    get:
+      tags:
+      - jobs
+      summary: View Image
+      description: A view's change, addition or removal mask (PNG 0/255), or the photo
+        it was computed on.
+      operationId: view_image_v1_jobs__job_id__views__name___kind__png_get
+      parameters:
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Name
+      - name: kind
+        in: path
+        required: true
+        schema:
+          enum:
+          - change
+          - addition
+          - removal
+          - photo
+          type: string
+          title: Kind
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            image/png: {}
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/keys:
+    get:
+      tags:
+      - keys
+      summary: List Keys
+      operationId: list_keys_v1_keys_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                items:
+                  $ref: '#/components/schemas/KeyPublic'
+                type: array
+                title: Response List Keys V1 Keys Get
+    post:
+      tags:
+      - keys
+      summary: Create Key
+      description: A key for one site, 'read' or 'write' scope; the secret is in this
+        answer only.
+      operationId: create_key_v1_keys_post
+      requestBody:
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/KeyCreate'
+        required: true
+      responses:
+        '201':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/KeyCreated'
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/keys/{key_id}:
+    delete:
+      tags:
+      - keys
+      summary: Revoke Key
+      operationId: revoke_key_v1_keys__key_id__delete
+      parameters:
+      - name: key_id
+        in: path
+        required: true
+        schema:
+          type: integer
+          title: Key Id
+      responses:
+        '204':
+          description: Successful Response
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
+  /v1/healthz:
+    get:
+      tags:
+      - health
+      summary: Healthz
+      description: The process answers.
+      operationId: healthz_v1_healthz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+  /v1/readyz:
+    get:
+      tags:
+      - health
+      summary: Readyz
+      description: The database and the artifact store can be reached.
+      operationId: readyz_v1_readyz_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+        '503':
+          description: Service Unavailable
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/Health'
+  /v1/metrics:
+    get:
+      tags:
+      - health
+      summary: Metrics
+      description: Prometheus text format.
+      operationId: metrics_v1_metrics_get
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            text/plain: {}
+components:
+  schemas:
+    Body_upload_baseline_v1_sites__site__baseline_post:
+      properties:
+        images:
+          items:
+            type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          type: array
+          title: Images
+          description: The photos (JPEG, PNG or WebP).
+        ply:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Ply
+          description: 'A trained 3DGS (reference PLY layout): import it.'
+        colmap:
+          anyOf:
+          - items:
+              type: string
+              format: binary
+              contentMediaType: application/octet-stream
+            type: array
+          - type: 'null'
+          title: Colmap
+          description: 'With ''ply'': the COLMAP model (cameras/images/points3D .bin
+            or .txt).'
+        webhook_url:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Webhook Url
+          description: URL called (POST, JSON) once when the job ends; retried with
+            back-off.
+      type: object
+      required:
+      - images
+      title: Body_upload_baseline_v1_sites__site__baseline_post
+    Body_upload_batch_v1_sites__site__batches_post:
+      properties:
+        images:
+          items:
+            type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          type: array
+          title: Images
+          description: The photos (JPEG, PNG or WebP).
+        intrinsics:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Intrinsics
+          description: cameras.json with the photos' intrinsics, by file name.
+        priors:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Priors
+          description: cameras.json with pose priors, by file name.
+        webhook_url:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Webhook Url
+          description: URL called (POST, JSON) once when the job ends; retried with
+            back-off.
+      type: object
+      required:
+      - images
+      title: Body_upload_batch_v1_sites__site__batches_post
+    HTTPValidationError:
+      properties:
+        detail:
+          items:
+            $ref: '#/components/schemas/ValidationError'
+          type: array
+          title: Detail
+      type: object
+      title: HTTPValidationError
+    Health:
+      properties:
+        status:
+          type: string
+          title: Status
+        checks:
+          additionalProperties:
+            type: string
+          type: object
+          title: Checks
+          default: {}
+      type: object
+      required:
+      - status
+      title: Health
+    JobPublic:
+      properties:
+        id:
+          type: string
+          title: Id
+        site:
+          type: string
+          title: Site
+        kind:
+          type: string
+          title: Kind
+        state:
+          type: string
+          enum:
+          - queued
+          - running
+          - succeeded
+          - failed
+          - cancelled
+          title: State
+        stage:
+          type: string
+          title: Stage
+        progress:
+          type: number
+          title: Progress
+        attempts:
+          type: integer
+          title: Attempts
+        error:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error
+        error_type:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Error Type
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        started_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Started At
+        finished_at:
+          anyOf:
+          - type: string
+            format: date-time
+          - type: 'null'
+          title: Finished At
+        base_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Base Version
+        result_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Result Version
+        cancel_requested:
+          type: boolean
+          title: Cancel Requested
+        webhook:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Webhook
+          description: 'Delivery state of the webhook: sending, delivered or failed.'
+        stage_seconds:
+          additionalProperties:
+            type: number
+          type: object
+          title: Stage Seconds
+        summary:
+          additionalProperties: true
+          type: object
+          title: Summary
+        links:
+          additionalProperties:
+            type: string
+          type: object
+          title: Links
+      type: object
+      required:
+      - id
+      - site
+      - kind
+      - state
+      - stage
+      - progress
+      - attempts
+      - error
+      - error_type
+      - created_at
+      - started_at
+      - finished_at
+      - base_version
+      - result_version
+      - cancel_requested
+      - webhook
+      - stage_seconds
+      - summary
+      - links
+      title: JobPublic
+    KeyCreate:
+      properties:
+        site:
+          type: string
+          pattern: ^[a-z0-9][a-z0-9_-]{0,62}$
+          title: Site
+        scope:
+          type: string
+          enum:
+          - read
+          - write
+          title: Scope
+          default: read
+        name:
+          type: string
+          maxLength: 200
+          title: Name
+          default: ''
+      type: object
+      required:
+      - site
+      title: KeyCreate
+    KeyCreated:
+      properties:
+        id:
+          type: integer
+          title: Id
+        prefix:
+          type: string
+          title: Prefix
+        site:
+          type: string
+          title: Site
+        scope:
+          type: string
+          title: Scope
+        name:
+          type: string
+          title: Name
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        revoked:
+          type: boolean
+          title: Revoked
+        key:
+          type: string
+          title: Key
+          description: The secret; shown once, store it now.
+      type: object
+      required:
+      - id
+      - prefix
+      - site
+      - scope
+      - name
+      - created_at
+      - revoked
+      - key
+      title: KeyCreated
+    KeyPublic:
+      properties:
+        id:
+          type: integer
+          title: Id
+        prefix:
+          type: string
+          title: Prefix
+        site:
+          type: string
+          title: Site
+        scope:
+          type: string
+          title: Scope
+        name:
+          type: string
+          title: Name
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        revoked:
+          type: boolean
+          title: Revoked
+      type: object
+      required:
+      - id
+      - prefix
+      - site
+      - scope
+      - name
+      - created_at
+      - revoked
+      title: KeyPublic
+    SiteCreate:
+      properties:
+        name:
+          type: string
+          pattern: ^[a-z0-9][a-z0-9_-]{0,62}$
+          title: Name
+          description: Lower-case letters, digits, '-' and '_'; used in URLs.
+        description:
+          type: string
+          maxLength: 2000
+          title: Description
+          default: ''
+      type: object
+      required:
+      - name
+      title: SiteCreate
+    SitePublic:
+      properties:
+        name:
+          type: string
+          title: Name
+        description:
+          type: string
+          title: Description
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        latest_version:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Latest Version
+        versions:
+          type: integer
+          title: Versions
+        links:
+          additionalProperties:
+            type: string
+          type: object
+          title: Links
+      type: object
+      required:
+      - name
+      - description
+      - created_at
+      - latest_version
+      - versions
+      - links
+      title: SitePublic
+    ValidationError:
+      properties:
+        loc:
+          items:
+            anyOf:
+            - type: string
+            - type: integer
+          type: array
+          title: Location
+        msg:
+          type: string
+          title: Message
+        type:
+          type: string
+          title: Error Type
+        input:
+          title: Input
+        ctx:
+          type: object
+          title: Context
+      type: object
+      required:
+      - loc
+      - msg
+      - type
+      title: ValidationError
+    VersionPublic:
+      properties:
+        site:
+          type: string
+          title: Site
+        number:
+          type: integer
+          title: Number
+        parent:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Parent
+        state:
+          type: string
+          title: State
+        created_at:
+          type: string
+          format: date-time
+          title: Created At
+        gaussians:
+          type: integer
+          title: Gaussians
+        cameras:
+          type: integer
+          title: Cameras
+        images:
+          type: integer
+          title: Images
+        job:
+          anyOf:
+          - type: string
+          - type: 'null'
+          title: Job
+        links:
+          additionalProperties:
+            type: string
+          type: object
+          title: Links
+      type: object
+      required:
+      - site
+      - number
+      - parent
+      - state
+      - created_at
+      - gaussians
+      - cameras
+      - images
+      - job
+      - links
+      title: VersionPublic

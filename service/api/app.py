@@ -1,0 +1,65 @@
+"""The FastAPI app: `create_app(settings)`; `scar3d serve` runs it with uvicorn."""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import APIRouter, FastAPI
+
+from scar3d_core import __version__
+from service.api import errors
+from service.api.deps import AppState
+from service.api.limits import BodyLimit
+from service.api.routes import batches, health, jobs, keys, sites, versions
+from service.config import Settings
+from service.db.session import make_engine, make_sessionmaker
+from service.jobs.executor import LocalExecutor
+from service.logs import configure_logging, log_event
+from service.metrics import Metrics
+from service.storage import Storage
+
+log = logging.getLogger("scar3d.api")
+
+DESCRIPTION = """Keeps 3D Gaussian Splatting models of real places up to date: upload a site's
+baseline, then sparse batches of new photos; each batch job registers them, finds added and removed
+objects and commits the next scene version. Errors are RFC 9457 problem+json."""
+
+
+def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastAPI:
+    """The app; with `run_jobs` (and settings.workers > 0) it runs the embedded worker pool."""
+    settings = settings or Settings()
+    configure_logging()
+    engine = make_engine(settings.resolved_database_url)
+    factory = make_sessionmaker(engine)
+    storage = Storage(settings.resolved_storage_url)
+    metrics = Metrics(factory)
+    executor = (
+        LocalExecutor(settings, factory, metrics.job_finished) if run_jobs and settings.workers else None
+    )
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        if executor is not None:
+            executor.start()
+            log.info(log_event("executor_started", workers=settings.workers))
+        try:
+            yield
+        finally:
+            if executor is not None:
+                executor.stop()
+            engine.dispose()
+
+    app = FastAPI(title="scar3d", version=__version__, description=DESCRIPTION, lifespan=lifespan)
+    app.state.scar3d = AppState(settings, factory, storage)
+    app.state.metrics = metrics
+    app.state.executor = executor
+    errors.install(app)
+    app.middleware("http")(metrics.middleware)
+    app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
+    v1 = APIRouter(prefix="/v1")
+    for module in (sites, versions, batches, jobs, keys, health):
+        v1.include_router(module.router)
+    app.include_router(v1)
+    return app

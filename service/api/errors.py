@@ -1,0 +1,81 @@
+"""RFC 9457 problem+json errors with a stable `type` per kind of error."""
+
+from __future__ import annotations
+
+import logging
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from service.logs import log_event
+
+PROBLEM_BASE = "urn:scar3d:problem:"
+MEDIA_TYPE = "application/problem+json"
+
+log = logging.getLogger("scar3d.api")
+
+_STATUS_TYPES = {
+    400: "bad-request",
+    401: "unauthorized",
+    403: "forbidden",
+    404: "not-found",
+    405: "method-not-allowed",
+    409: "conflict",
+    413: "payload-too-large",
+    415: "unsupported-media-type",
+    422: "validation-error",
+    429: "too-many-requests",
+    503: "unavailable",
+}
+
+
+class ApiError(Exception):
+    """An error a client can act on: HTTP status, stable problem type, a message saying what to do."""
+
+    def __init__(self, status: int, type_: str, detail: str, title: str | None = None,
+                 headers: dict[str, str] | None = None, **extra: object) -> None:  # fmt: skip
+        super().__init__(detail)
+        self.status, self.type, self.detail = status, type_, detail
+        self.title = title or type_.replace("-", " ").capitalize()
+        self.headers = headers or {}
+        self.extra = extra
+
+
+def problem(status: int, type_: str, detail: str, title: str | None = None, instance: str | None = None,
+            headers: dict[str, str] | None = None, **extra: object) -> JSONResponse:  # fmt: skip
+    body = {"type": PROBLEM_BASE + type_, "title": title or type_.replace("-", " ").capitalize(),
+            "status": status, "detail": detail, **extra}  # fmt: skip
+    if instance:
+        body["instance"] = instance
+    return JSONResponse(body, status_code=status, media_type=MEDIA_TYPE, headers=headers)
+
+
+def install(app: FastAPI) -> None:
+    """Every error the app returns, its own or the framework's, as problem+json."""
+
+    @app.exception_handler(ApiError)
+    async def _api_error(request: Request, exc: ApiError) -> JSONResponse:
+        return problem(
+            exc.status, exc.type, exc.detail, exc.title, request.url.path, exc.headers, **exc.extra
+        )
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        type_ = _STATUS_TYPES.get(exc.status_code, "http-error")
+        return problem(exc.status_code, type_, str(exc.detail), None, request.url.path,
+                       dict(exc.headers or {}))  # fmt: skip
+
+    @app.exception_handler(RequestValidationError)
+    async def _validation(request: Request, exc: RequestValidationError) -> JSONResponse:
+        errors = [{"loc": list(e.get("loc", ())), "msg": str(e.get("msg", ""))} for e in exc.errors()]
+        first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
+        detail = f"{'.'.join(map(str, first['loc']))}: {first['msg']}"
+        return problem(422, "validation-error", detail, "Invalid request", request.url.path, errors=errors)
+
+    @app.exception_handler(Exception)
+    async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
+        log.exception(log_event("unhandled_error", path=request.url.path, error=type(exc).__name__))
+        return problem(500, "internal-error", "the server failed to handle this request; it has been logged",
+                       "Internal error", request.url.path)  # fmt: skip

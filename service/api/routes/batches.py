@@ -1,0 +1,174 @@
+"""Uploads: a site's dense baseline photos (or a trained scene to import) and post-change batches.
+Both answer 202 with the `Location` of the job that processes them."""
+
+from __future__ import annotations
+
+import re
+from pathlib import PurePosixPath, PureWindowsPath
+from typing import Annotated
+
+from fastapi import APIRouter, File, Form, Header, Response, UploadFile
+
+from service.api.deps import SessionDep, StateDep, WriteSite
+from service.api.errors import ApiError
+from service.api.present import job_public
+from service.api.schemas import JobPublic
+from service.db import crud
+from service.uploads import (
+    COLMAP_FILES,
+    check_cameras,
+    check_colmap,
+    check_ply,
+    read_images,
+    read_json,
+    store_batch,
+)
+
+router = APIRouter(prefix="/sites/{site}", tags=["batches"])
+
+SAFE_BASENAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
+IDEMPOTENCY_KEY = re.compile(r"^[\x21-\x7e]{1,200}$")
+WEBHOOK = re.compile(r"^https?://[^\s]{1,2000}$")
+
+ImagesField = Annotated[list[UploadFile], File(description="The photos (JPEG, PNG or WebP).")]
+IdempotencyHeader = Annotated[
+    str | None,
+    Header(alias="Idempotency-Key", description="Same key + same content: the same job; new content: 422."),
+]
+WebhookField = Annotated[
+    str | None, Form(description="URL called (POST, JSON) once when the job ends; retried with back-off.")
+]
+
+
+def _accepted(response: Response, job_public_: JobPublic, created: bool) -> JobPublic:
+    response.status_code = 202
+    response.headers["Location"] = f"/v1/jobs/{job_public_.id}"
+    response.headers["Idempotent-Replayed"] = "false" if created else "true"
+    return job_public_
+
+
+def _check_key(key: str | None) -> None:
+    if key is not None and not IDEMPOTENCY_KEY.match(key):
+        raise ApiError(
+            422, "invalid-idempotency-key", "Idempotency-Key: 1-200 printable ASCII characters, no spaces"
+        )
+
+
+def _check_webhook(url: str | None) -> None:
+    if url is not None and not WEBHOOK.match(url):
+        raise ApiError(422, "invalid-webhook", "webhook_url must be an http:// or https:// URL")
+
+
+@router.post("/baseline", status_code=202, response_model=JobPublic)
+async def upload_baseline(
+    site: WriteSite,
+    db: SessionDep,
+    state: StateDep,
+    response: Response,
+    images: ImagesField,
+    ply: Annotated[
+        UploadFile | None, File(description="A trained 3DGS (reference PLY layout): import it.")
+    ] = None,
+    colmap: Annotated[
+        list[UploadFile] | None,
+        File(description="With 'ply': the COLMAP model (cameras/images/points3D .bin or .txt)."),
+    ] = None,
+    idempotency_key: IdempotencyHeader = None,
+    webhook_url: WebhookField = None,
+) -> JobPublic:
+    """Dense photos → a build job (SfM + training); or PLY + COLMAP model + photos → an import job.
+    Either makes version 1 of the site."""
+    _check_key(idempotency_key)
+    _check_webhook(webhook_url)
+    settings = state.settings
+    if crud.latest_version(db, site.id) is not None or crud.has_unfinished_baseline_job(db, site.id):
+        existing = crud.batch_by_idempotency_key(db, site.id, idempotency_key) if idempotency_key else None
+        if existing is None:
+            raise ApiError(
+                409,
+                "baseline-exists",
+                f"site {site.name!r} has a baseline (or one is being built); post change batches to /batches",
+            )
+    checked = await read_images(images, settings, settings.max_baseline_images, "a baseline")
+    extra: dict[str, bytes] = {}
+    options: dict[str, object] = {}
+    if ply is not None:
+        bad = [i.client_name for i in checked if not SAFE_BASENAME.match(_basename(i.client_name))]
+        if bad:
+            raise ApiError(
+                422,
+                "invalid-file-name",
+                f"{bad[0]!r}: an imported scene's image names must be plain "
+                "file names (letters, digits, '.', '_', '-') matching its COLMAP model",
+                file=bad[0],
+            )
+        model = {}
+        for upload in colmap or []:
+            name = _basename(upload.filename or "")
+            if name not in COLMAP_FILES:
+                raise ApiError(
+                    422,
+                    "invalid-colmap",
+                    f"{upload.filename!r}: expected COLMAP files named "
+                    "cameras, images and points3D (.bin or .txt)",
+                    file=upload.filename or "",
+                )
+            model[name] = await upload.read()
+        if not model:
+            raise ApiError(
+                422, "invalid-colmap", "an import needs the COLMAP model in field 'colmap'", file="colmap"
+            )
+        ply_data = await ply.read()
+        check_ply(ply_data)
+        check_colmap(model, {_basename(i.client_name) for i in checked})
+        extra = {"scene.ply": ply_data, **{f"colmap/{k}": v for k, v in model.items()}}
+        options = {"files": {"colmap": sorted(model)}}
+    elif colmap:
+        raise ApiError(
+            422, "invalid-colmap", "a COLMAP model was sent without 'ply'; send both to import a scene"
+        )
+    job, created = store_batch(db, state.storage, site, "import" if ply is not None else "baseline",
+                               "import" if ply is not None else "build", checked, options, idempotency_key,
+                               webhook_url, extra)  # fmt: skip
+    return _accepted(response, job_public(db, job), created)
+
+
+@router.post("/batches", status_code=202, response_model=JobPublic)
+async def upload_batch(
+    site: WriteSite,
+    db: SessionDep,
+    state: StateDep,
+    response: Response,
+    images: ImagesField,
+    intrinsics: Annotated[
+        UploadFile | None, File(description="cameras.json with the photos' intrinsics, by file name.")
+    ] = None,
+    priors: Annotated[
+        UploadFile | None, File(description="cameras.json with pose priors, by file name.")
+    ] = None,
+    idempotency_key: IdempotencyHeader = None,
+    webhook_url: WebhookField = None,
+) -> JobPublic:
+    """Sparse post-change photos → a batch job: register, detect, update, commit the next version."""
+    _check_key(idempotency_key)
+    _check_webhook(webhook_url)
+    settings = state.settings
+    if crud.latest_version(db, site.id) is None and not crud.has_unfinished_baseline_job(db, site.id):
+        raise ApiError(
+            409, "no-baseline", f"site {site.name!r} has no baseline; upload one to /baseline first"
+        )
+    checked = await read_images(images, settings, settings.max_batch_images, "a batch")
+    stems = {PurePosixPath(_basename(i.client_name)).stem for i in checked}
+    options: dict[str, object] = {}
+    for field, upload in (("intrinsics", intrinsics), ("priors", priors)):
+        raw = await read_json(upload, field)
+        check_cameras(raw, field, stems)
+        if raw is not None:
+            options[field] = raw
+    job, created = store_batch(db, state.storage, site, "post", "batch", checked, options, idempotency_key,
+                               webhook_url)  # fmt: skip
+    return _accepted(response, job_public(db, job), created)
+
+
+def _basename(name: str) -> str:
+    return PureWindowsPath(PurePosixPath(name).name).name

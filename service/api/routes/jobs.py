@@ -1,0 +1,116 @@
+"""Jobs: state and progress for polling, the change result, mask images, cancellation."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from fastapi import APIRouter, Query, Response
+from fastapi.responses import FileResponse, StreamingResponse
+
+from service.api.deps import ReadJob, ReadSite, SessionDep, StateDep, WriteJob
+from service.api.errors import ApiError
+from service.api.present import job_public
+from service.api.schemas import JobPublic
+from service.db import crud
+from service.db.models import Job
+from service.jobs.queue import cancel
+
+router = APIRouter(tags=["jobs"])
+
+VIEW_NAME = re.compile(r"^[A-Za-z0-9._-]{1,200}$")
+MaskKind = Literal["change", "addition", "removal", "photo"]
+
+
+def _polling_headers(state: StateDep, job: Job, response: Response) -> None:
+    if job.state in ("queued", "running"):
+        response.headers["Retry-After"] = str(state.settings.retry_after_s)
+
+
+@router.get("/jobs/{job_id}", response_model=JobPublic)
+def get_job(job: ReadJob, db: SessionDep, state: StateDep, response: Response) -> JobPublic:
+    """State, stage and progress; `Retry-After` while the job has not finished."""
+    _polling_headers(state, job, response)
+    return job_public(db, job)
+
+
+@router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic)
+def cancel_job(job: WriteJob, db: SessionDep, state: StateDep, response: Response) -> JobPublic:
+    """Cancel a queued job now; a running one stops at its next progress report."""
+    if job.state in ("succeeded", "failed", "cancelled"):
+        raise ApiError(409, "job-finished", f"job {job.public_id} has already {job.state}; nothing to cancel")
+    cancel(db, job)
+    db.flush()
+    _polling_headers(state, job, response)
+    return job_public(db, job)
+
+
+@router.get("/sites/{site}/jobs", response_model=list[JobPublic])
+def list_jobs(
+    site: ReadSite,
+    db: SessionDep,
+    state: Annotated[Literal["queued", "running", "succeeded", "failed", "cancelled"] | None, Query()] = None,
+    limit: Annotated[int, Query(ge=1, le=500)] = 100,
+) -> list[JobPublic]:
+    """The site's jobs, newest first."""
+    return [job_public(db, j) for j in crud.list_jobs(db, site.id, state, limit)]
+
+
+def _result_doc(state: StateDep, job: Job) -> dict[str, Any]:
+    if job.state != "succeeded":
+        detail = f"job {job.public_id} is {job.state}"
+        detail += f" ({job.error})" if job.error else "; poll it until it has succeeded"
+        raise ApiError(
+            409, "job-not-finished" if job.state in ("queued", "running") else "job-has-no-result", detail
+        )
+    if not job.result_location:
+        raise ApiError(404, "job-has-no-result", f"a {job.kind} job has no change result; see its version")
+    return json.loads(state.storage.read_bytes(f"{job.result_location}/result.json"))  # type: ignore[no-any-return]
+
+
+@router.get("/jobs/{job_id}/result")
+def job_result(job: ReadJob, db: SessionDep, state: StateDep) -> dict[str, Any]:
+    """Per view: registration status, pose, mask URLs, labelled regions; change objects; the new version."""
+    doc = _result_doc(state, job)
+    base = f"/v1/jobs/{job.public_id}"
+    views = []
+    for entry in doc.get("views", []):
+        view = {k: v for k, v in entry.items() if k != "masks"}
+        masks = entry.get("masks") or {}
+        view["masks"] = {
+            kind: f"{base}/views/{Path(rel).parent.name}/{kind}.png" for kind, rel in masks.items()
+        }
+        views.append(view)
+    site = crud.site_by_id(db, job.site_id)
+    name = site.name if site else ""
+    new_version = job.result_version
+    return {
+        "job": job.public_id,
+        "site": name,
+        "base_version": doc.get("base_version", job.base_version),
+        "new_version": new_version,
+        "version": None if new_version is None else f"/v1/sites/{name}/versions/{new_version}",
+        "views": views,
+        "objects": doc.get("objects", []),
+        "seconds": doc.get("seconds", {}),
+    }
+
+
+@router.get("/jobs/{job_id}/views/{name}/{kind}.png", response_class=Response,
+            responses={200: {"content": {"image/png": {}}}})  # fmt: skip
+def view_image(job: ReadJob, state: StateDep, name: str, kind: MaskKind) -> Response:
+    """A view's change, addition or removal mask (PNG 0/255), or the photo it was computed on."""
+    doc = _result_doc(state, job)
+    if not VIEW_NAME.match(name):
+        raise ApiError(404, "view-not-found", f"job {job.public_id} has no view {name!r}")
+    wanted = f"views/{name}/{kind}.png"
+    if not any(wanted in (v.get("masks") or {}).values() for v in doc.get("views", [])):
+        raise ApiError(404, "view-not-found", f"job {job.public_id} has no {kind} image for view {name!r}; "
+                       "GET .../result lists the views")  # fmt: skip
+    key = f"{job.result_location}/{wanted}"
+    local = state.storage.local_path(key)
+    if local is not None:
+        return FileResponse(local, media_type="image/png")
+    return StreamingResponse(state.storage.iter_bytes(key), media_type="image/png")

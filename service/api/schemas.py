@@ -1,0 +1,84 @@
+"""Request and response bodies (`XCreate` / `XPublic`)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+SITE_NAME = r"^[a-z0-9][a-z0-9_-]{0,62}$"
+
+
+class SiteCreate(BaseModel):
+    name: str = Field(pattern=SITE_NAME, description="Lower-case letters, digits, '-' and '_'; used in URLs.")
+    description: str = Field(default="", max_length=2000)
+
+
+class SitePublic(BaseModel):
+    name: str
+    description: str
+    created_at: datetime
+    latest_version: int | None
+    versions: int
+    links: dict[str, str]
+
+
+class KeyCreate(BaseModel):
+    site: str = Field(pattern=SITE_NAME)
+    scope: Literal["read", "write"] = "read"
+    name: str = Field(default="", max_length=200)
+
+
+class KeyPublic(BaseModel):
+    id: int
+    prefix: str
+    site: str
+    scope: str
+    name: str
+    created_at: datetime
+    revoked: bool
+
+
+class KeyCreated(KeyPublic):
+    key: str = Field(description="The secret; shown once, store it now.")
+
+
+class VersionPublic(BaseModel):
+    site: str
+    number: int
+    parent: int | None
+    state: str
+    created_at: datetime
+    gaussians: int
+    cameras: int
+    images: int
+    job: str | None
+    links: dict[str, str]
+
+
+class JobPublic(BaseModel):
+    id: str
+    site: str
+    kind: str
+    state: Literal["queued", "running", "succeeded", "failed", "cancelled"]
+    stage: str
+    progress: float
+    attempts: int
+    error: str | None
+    error_type: str | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    base_version: int | None
+    result_version: int | None
+    cancel_requested: bool
+    webhook: str | None = Field(description="Delivery state of the webhook: sending, delivered or failed.")
+    stage_seconds: dict[str, float]
+    summary: dict[str, Any]
+    links: dict[str, str]
+
+
+class Health(BaseModel):
+    status: str
+    checks: dict[str, str] = {}

@@ -1,0 +1,118 @@
+"""`scar3d` with the service's commands (serve, db, openapi) added to the core's CLI.
+
+The console script points here so that `scar3d_core` never imports the service (DESIGN.md)."""
+
+from __future__ import annotations
+
+import logging
+import os
+import secrets
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from scar3d_core.cli import _fail, app
+from service.logs import configure_logging, log_event
+
+db_app = typer.Typer(help="The service's database schema (Alembic migrations).", no_args_is_help=True)
+app.add_typer(db_app, name="db")
+
+log = logging.getLogger("scar3d.serve")
+
+
+def _settings():  # type: ignore[no-untyped-def]
+    from pydantic import ValidationError
+
+    from service.config import Settings
+
+    try:
+        return Settings()
+    except ValidationError as exc:
+        raise _fail(ValueError(f"bad SCAR3D_* setting: {exc}")) from exc
+
+
+@db_app.command("upgrade")
+def db_upgrade(revision: Annotated[str, typer.Argument(help="Target revision.")] = "head") -> None:
+    """Apply migrations to SCAR3D_DATABASE_URL (default: SQLite in SCAR3D_DATA_DIR)."""
+    from service.db.migrate import MigrationError, current_revision, upgrade
+
+    settings = _settings()
+    url = settings.resolved_database_url
+    try:
+        upgrade(url, revision)
+        typer.echo(f"database at revision {current_revision(url)}")
+    except MigrationError as exc:
+        raise _fail(exc) from exc
+
+
+@db_app.command("current")
+def db_current() -> None:
+    """Print the database's revision and the one this scar3d needs."""
+    from service.db.migrate import current_revision, head_revision
+
+    settings = _settings()
+    typer.echo(
+        f"current {current_revision(settings.resolved_database_url) or 'none'}; head {head_revision()}"
+    )
+
+
+def _admin_key(settings) -> None:  # type: ignore[no-untyped-def]
+    """Unset admin key: make one in <data_dir>/admin_key (0600) and use it; the key is never logged."""
+    from pydantic import SecretStr
+
+    if settings.admin_key is not None:
+        return
+    path = Path(settings.data_dir) / "admin_key"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(f"s3d_admin_{secrets.token_urlsafe(32)}\n")
+        log.info(log_event("admin_key_created", path=str(path)))
+    settings.admin_key = SecretStr(path.read_text().strip())
+    log.info(log_event("admin_key_loaded", path=str(path)))
+
+
+@app.command()
+def serve(
+    host: Annotated[str, typer.Option(help="Interface to listen on.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port.")] = 8000,
+    workers: Annotated[int | None, typer.Option(help="Jobs run at once (default SCAR3D_WORKERS).")] = None,
+) -> None:
+    """Run the HTTP API and the embedded worker pool (SQLite and a local folder by default)."""
+    import uvicorn
+
+    from service.api.app import create_app
+    from service.db.migrate import MigrationError, check_current, is_empty, upgrade
+
+    configure_logging()
+    settings = _settings()
+    if workers is not None:
+        settings.workers = workers
+    Path(settings.data_dir).mkdir(parents=True, exist_ok=True)
+    url = settings.resolved_database_url
+    try:
+        if is_empty(url):
+            log.info(log_event("database_empty", action="applying migrations", revision="head"))
+            upgrade(url)
+        check_current(url)
+    except MigrationError as exc:
+        raise _fail(exc) from exc
+    _admin_key(settings)
+    uvicorn.run(create_app(settings), host=host, port=port, log_level="info", access_log=False)
+
+
+@app.command()
+def openapi(
+    out: Annotated[Path, typer.Option(help="File to write (YAML).")] = Path("openapi.yaml"),
+) -> None:
+    """Write the API's OpenAPI document (checked for drift by the tests)."""
+    from service.openapi import openapi_yaml
+
+    out.write_text(openapi_yaml())
+    typer.echo(f"wrote {out}")
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,85 @@
+"""Service settings: one pydantic-settings class, read from `SCAR3D_*` environment variables."""
+
+from __future__ import annotations
+
+from functools import cached_property
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from scar3d_core.configio import load_config
+from scar3d_core.pipeline import PipelineConfig
+
+MiB = 1024 * 1024
+
+
+class Settings(BaseSettings):
+    """Everything an operator sets; each field is the variable `SCAR3D_<FIELD>` (docs/service.md)."""
+
+    model_config = SettingsConfigDict(env_prefix="SCAR3D_", extra="ignore")
+
+    data_dir: Path = Path("scar3d_data")
+    """Local state: the SQLite database and the artifact folder by default, job scratch space."""
+    database_url: str = ""
+    """SQLAlchemy URL; empty: SQLite at `<data_dir>/scar3d.db`. PostgreSQL: postgresql+psycopg://..."""
+    storage_url: str = ""
+    """fsspec URL of the artifact store (bundles, uploads, results); empty: `<data_dir>/artifacts`."""
+    admin_key: SecretStr | None = None
+    """Admin API key (creates sites and site keys). Unset: `scar3d serve` makes one and writes it to
+    `<data_dir>/admin_key` (mode 0600); it is never logged."""
+    executor: Literal["local"] = "local"
+    """Where jobs run: 'local' = worker processes started by `scar3d serve`."""
+    workers: int = Field(default=1, ge=0)
+    """Jobs run at once by the embedded pool (0: accept jobs but run none, e.g. on an API-only replica)."""
+    poll_interval_s: float = Field(default=0.5, gt=0)
+    """How often the pool looks for queued jobs and checks running ones."""
+    max_attempts: int = Field(default=3, ge=1)
+    """A job interrupted this many times (worker crash, restart) fails instead of running again."""
+    heartbeat_s: float = Field(default=5.0, gt=0)
+    """A running job's worker writes a heartbeat this often."""
+    stale_after_s: float = Field(default=120.0, gt=0)
+    """A running job without a heartbeat for this long is taken to be lost and re-queued."""
+    cancel_grace_s: float = Field(default=30.0, ge=0)
+    """After a cancel request, a job that has not stopped by itself is terminated after this long."""
+    max_upload_bytes: int = Field(default=1024 * MiB, gt=0)
+    """Largest request body accepted (all files of one upload together)."""
+    max_batch_images: int = Field(default=64, ge=1)
+    """Most photos in one post-change batch."""
+    max_baseline_images: int = Field(default=1000, ge=1)
+    """Most photos in one baseline upload."""
+    max_image_pixels: int = Field(default=50_000_000, gt=0)
+    """Largest image (width x height) accepted; larger files are refused before decoding."""
+    max_render_pixels: int = Field(default=4_000_000, gt=0)
+    """Largest render the `/render` endpoint makes."""
+    retry_after_s: int = Field(default=2, ge=1)
+    """`Retry-After` sent with a job that has not finished."""
+    webhook_attempts: int = Field(default=5, ge=1)
+    """Calls of a job's webhook before giving up (a failing webhook never fails the job)."""
+    webhook_backoff_s: float = Field(default=1.0, ge=0)
+    """First wait between webhook attempts; doubled after each."""
+    webhook_timeout_s: float = Field(default=10.0, gt=0)
+    """Timeout of one webhook call."""
+    pipeline_config: Path | None = None
+    """JSON file of `scar3d_core.pipeline.PipelineConfig` (the same file `scar3d ... --config` reads);
+    unset: the defaults."""
+
+    @property
+    def resolved_database_url(self) -> str:
+        return self.database_url or f"sqlite:///{(self.data_dir / 'scar3d.db').resolve()}"
+
+    @property
+    def resolved_storage_url(self) -> str:
+        return self.storage_url or str((self.data_dir / "artifacts").resolve())
+
+    @property
+    def scratch_dir(self) -> Path:
+        return self.data_dir / "scratch"
+
+    @cached_property
+    def pipeline(self) -> PipelineConfig:
+        return load_config(PipelineConfig, self.pipeline_config)
+
+    def admin_key_value(self) -> str | None:
+        return self.admin_key.get_secret_value() if self.admin_key is not None else None

@@ -1,0 +1,327 @@
+"""What a worker process does with one claimed job: the real pipeline, artifacts first, then one
+transaction. Runs in its own process (spawned by the local executor, or by `scar3d worker`)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+import tempfile
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy.orm import Session, sessionmaker
+
+from service.bundles import local_bundle
+from service.config import Settings
+from service.db.models import Batch, Job, SceneVersion, Site
+from service.db.session import make_engine, make_sessionmaker, transaction
+from service.jobs.queue import Claim, JobCancelled, LeaseLost, commit_version, finish, report
+from service.logs import log_event
+from service.storage import Storage
+
+log = logging.getLogger("scar3d.worker")
+
+PROGRESS_EVERY_S = 1.0
+"""Progress is written at most this often (and on every change of stage)."""
+
+
+class JobFailed(Exception):
+    """A failure the user can act on; `type` is the stable problem type shown in the job."""
+
+    def __init__(self, message: str, type_: str) -> None:
+        super().__init__(message)
+        self.type = type_
+
+
+class _Reporter:
+    """The pipeline's progress callback: throttled DB writes, a heartbeat thread, cancel checks."""
+
+    def __init__(self, factory: sessionmaker[Session], claim: Claim, heartbeat_s: float) -> None:
+        self.factory, self.claim = factory, claim
+        self.stage, self.progress, self.last_write, self.last_major = "starting", 0.0, 0.0, ""
+        self.stop_reason: BaseException | None = None
+        self._written_major: str | None = None
+        self._closed: dict[str, float] | None = None
+        self.seconds: dict[str, float] = {}
+        self._stage_start = time.perf_counter()
+        self._lock = threading.Lock()
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._beat, args=(heartbeat_s,), daemon=True)
+        self._thread.start()
+
+    def __call__(self, stage: str, fraction: float) -> None:
+        if self.stop_reason is not None:
+            raise self.stop_reason
+        major = stage.split(":")[0]
+        now = time.perf_counter()
+        with self._lock:
+            if major != self.last_major:
+                if self.last_major:
+                    self.seconds[self.last_major] = round(
+                        self.seconds.get(self.last_major, 0.0) + now - self._stage_start, 3
+                    )
+                self._stage_start, self.last_major = now, major
+            self.stage, self.progress = stage, max(self.progress, fraction)  # never backwards
+            due = major != self._written_major or now - self.last_write >= PROGRESS_EVERY_S
+        if due:
+            self._write()
+            self._written_major = major
+
+    def close(self) -> dict[str, float]:
+        """Stop the heartbeat; the seconds spent per major stage (idempotent)."""
+        if self._closed is not None:
+            return self._closed
+        self._done.set()
+        self._thread.join(timeout=5)
+        if self.last_major:
+            self.seconds[self.last_major] = round(
+                self.seconds.get(self.last_major, 0.0) + time.perf_counter() - self._stage_start, 3
+            )
+        self._closed = dict(self.seconds)
+        return self._closed
+
+    def _write(self) -> None:
+        with self._lock:
+            stage, progress = self.stage, self.progress
+            self.last_write = time.perf_counter()
+        report(self.factory, self.claim, stage, progress)
+
+    def _beat(self, every: float) -> None:
+        while not self._done.wait(every):
+            try:
+                self._write()
+            except (JobCancelled, LeaseLost) as exc:
+                self.stop_reason = exc
+            except Exception:  # a database hiccup: the next beat tries again
+                log.warning(log_event("heartbeat_failed", job=self.claim.public_id))
+
+
+def run_claim(settings: Settings, claim: Claim) -> None:
+    """Run one claimed attempt to its end: succeeded (maybe with a new version), failed or cancelled."""
+    factory = make_sessionmaker(make_engine(settings.resolved_database_url))
+    storage = Storage(settings.resolved_storage_url)
+    reporter = _Reporter(factory, claim, settings.heartbeat_s)
+    scratch = Path(settings.scratch_dir)
+    scratch.mkdir(parents=True, exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix=f"job_{claim.public_id}_", dir=scratch))
+    log.info(log_event("job_started", job=claim.public_id, attempt=claim.attempts))
+    try:
+        with transaction(factory) as db:
+            job = db.get(Job, claim.job_id)
+            assert job is not None
+            kind = job.kind
+        handler = {"build": _run_build, "import": _run_import, "batch": _run_batch}[kind]
+        handler(settings, factory, storage, claim, work, reporter)
+        log.info(log_event("job_succeeded", job=claim.public_id))
+    except JobCancelled:
+        finish(factory, claim, "cancelled", stage_seconds=reporter.close())
+        log.info(log_event("job_cancelled", job=claim.public_id))
+    except LeaseLost as exc:
+        log.warning(log_event("job_lease_lost", job=claim.public_id, reason=str(exc)))
+    except JobFailed as exc:
+        finish(factory, claim, "failed", str(exc), exc.type, stage_seconds=reporter.close())
+        log.info(log_event("job_failed", job=claim.public_id, type=exc.type))
+    except Exception as exc:
+        from scar3d_core.errors import Scar3dError
+
+        if isinstance(exc, Scar3dError):
+            message, type_ = str(exc), "pipeline-error"
+        else:
+            message, type_ = (
+                f"internal error ({type(exc).__name__}: {exc}); see the worker log",
+                "internal-error",
+            )
+            log.error(log_event("job_crashed", job=claim.public_id, error=type(exc).__name__))
+            log.error(traceback.format_exc())
+        finish(factory, claim, "failed", message, type_, stage_seconds=reporter.close())
+    finally:
+        reporter.close()
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _load(factory: sessionmaker[Session], claim: Claim) -> tuple[Job, Site, Batch]:
+    with transaction(factory) as db:
+        job = db.get(Job, claim.job_id)
+        assert job is not None and job.batch_id is not None
+        site, batch = db.get(Site, job.site_id), db.get(Batch, job.batch_id)
+        assert site is not None and batch is not None
+        batch.images  # noqa: B018 - load the images before the session closes
+        return job, site, batch
+
+
+def _fetch_images(
+    storage: Storage, batch: Batch, folder: Path, client_names: bool = False
+) -> dict[str, Path]:
+    """The batch's photos as files named by their safe names (or by the client's base names, which
+    an import checked are safe and which its COLMAP model refers to); {client stem: local path}."""
+    folder.mkdir(parents=True, exist_ok=True)
+    by_client: dict[str, Path] = {}
+    for image in batch.images:
+        name = Path(image.client_name).name if client_names else image.name + Path(image.key).suffix
+        target = folder / name
+        with storage.open(image.key) as src, open(target, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+        by_client[Path(image.client_name).stem] = target
+    return by_client
+
+
+def _version_key(site: Site, number: int, claim: Claim) -> str:
+    return f"sites/{site.id}/versions/{number}-{claim.public_id}-a{claim.attempts}"
+
+
+def _commit_bundle(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim,
+                   site: Site, bundle_root: Path, number: int, parent: int | None, summary: dict[str, Any],
+                   reporter: _Reporter, result_key: str | None = None) -> None:  # fmt: skip
+    from scar3d_core.scene.bundle import load_bundle
+
+    reporter("commit: writing the bundle", 0.97)
+    bundle = load_bundle(bundle_root)
+    key = _version_key(site, number, claim)
+    storage.put_dir(bundle_root, key)  # completely written before the row exists
+    reporter("commit: new version", 0.99)
+    version = SceneVersion(number=number, parent=parent, location=key, gaussians=len(bundle.model),
+                           cameras=len(bundle.cameras), images=len(bundle.cameras),
+                           info={"manifest": bundle.manifest.get("counts", {})})  # fmt: skip
+    summary = {**summary, "new_version": number}
+    commit_version(factory, claim, version, summary, result_key, reporter.close())
+
+
+def _run_build(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim, work: Path,
+               reporter: _Reporter) -> None:  # fmt: skip
+    from scar3d_core.pipeline import build_baseline
+
+    _, site, batch = _load(factory, claim)
+    reporter("prepare: fetching photos", 0.0)
+    images = work / "images"
+    _fetch_images(storage, batch, images)
+    _, rep = build_baseline(images, work / "bundle", settings.pipeline.baseline, site=site.name,
+                            progress=lambda s, f: reporter(s, 0.95 * f))  # fmt: skip
+    summary = {k: v for k, v in rep.items() if k != "history"}
+    _commit_bundle(settings, factory, storage, claim, site, work / "bundle", 1, None, summary, reporter)
+
+
+def _run_import(
+    settings: Settings,
+    factory: sessionmaker[Session],
+    storage: Storage,
+    claim: Claim,
+    work: Path,
+    reporter: _Reporter,
+) -> None:
+    from scar3d_core.pipeline import import_baseline
+
+    _, site, batch = _load(factory, claim)
+    reporter("prepare: fetching files", 0.0)
+    images = work / "images"
+    _fetch_images(storage, batch, images, client_names=True)
+    colmap = work / "colmap"
+    colmap.mkdir()
+    files = dict(batch.options.get("files", {}))
+    for name in files.get("colmap", []):
+        with storage.open(f"{batch.location}/colmap/{name}") as src, open(colmap / name, "wb") as dst:
+            shutil.copyfileobj(src, dst)
+    ply = work / "scene.ply"
+    with storage.open(f"{batch.location}/scene.ply") as src, open(ply, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    reporter("import: reading the scene", 0.3)
+    import_baseline(ply, colmap, images, work / "bundle", site=site.name)
+    _commit_bundle(
+        settings, factory, storage, claim, site, work / "bundle", 1, None, {"imported": True}, reporter
+    )
+
+
+def _camera_options(options: dict[str, Any], by_client: dict[str, Path]) -> tuple[dict[str, Any] | None, ...]:
+    from scar3d_core.scene.camera import Camera
+
+    def cams(raw: Any) -> dict[str, Camera] | None:
+        if raw is None:
+            return None
+        entries = (
+            raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e) for i, e in enumerate(raw))
+        )
+        out = {}
+        for name, entry in entries:
+            stem = Path(name).stem
+            if stem in by_client:
+                out[by_client[stem].stem] = Camera.from_dict(entry, by_client[stem].name)
+        return out
+
+    intrinsics = cams(options.get("intrinsics"))
+    priors = cams(options.get("priors"))
+    return intrinsics, None if priors is None else {k: c.cam_from_world for k, c in priors.items()}
+
+
+def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim, work: Path,
+               reporter: _Reporter) -> None:  # fmt: skip
+    from scar3d_core.detect.result import read_result
+    from scar3d_core.errors import Scar3dError
+    from scar3d_core.pipeline import detect_batch, update_bundle
+
+    job, site, batch = _load(factory, claim)
+    with transaction(factory) as db:
+        from service.db.crud import latest_version
+
+        base = latest_version(db, site.id)
+        if base is None:
+            raise JobFailed(f"site {site.name!r} has no baseline yet; upload one first", "no-baseline")
+        db.get(Job, claim.job_id).base_version = base.number  # type: ignore[union-attr]
+    reporter("prepare: fetching the bundle and photos", 0.0)
+    bundle_dir = local_bundle(settings, storage, base.location)
+    by_client = _fetch_images(storage, batch, work / "photos")
+    intrinsics, priors = _camera_options(batch.options, by_client)
+    cfg = settings.pipeline
+    try:
+        regs, detection, result_dir = detect_batch(
+            bundle_dir,
+            work / "photos",
+            work / "result",
+            cfg.localize,
+            cfg.detect,
+            intrinsics,
+            priors,  # type: ignore[arg-type]
+            progress=lambda s, f: reporter(s, 0.05 + 0.55 * f),
+        )
+    except Scar3dError as exc:
+        kind = "registration-failed" if "could be registered" in str(exc) else "pipeline-error"
+        raise JobFailed(str(exc), kind) from exc
+    reporter("commit: writing the change result", 0.6)
+    result_key = f"jobs/{claim.public_id}/a{claim.attempts}/result"
+    storage.put_dir(result_dir, result_key)
+    summary: dict[str, Any] = {
+        "photos": len(regs),
+        "registered": sum(r.registered for r in regs),
+        "objects": len(detection.objects),
+        "additions": sum(o.label == "addition" for o in detection.objects),
+        "removals": sum(o.label == "removal" for o in detection.objects),
+        "base_version": base.number,
+        "seconds": {k: round(v, 3) for k, v in detection.seconds.items()},
+    }
+    if not detection.objects:
+        summary["note"] = (
+            f"no change found; version {base.number + 1} has the scene of {base.number} unchanged"
+        )
+    read_result(result_dir)  # fail here, not in the update, on an unreadable result
+    reporter("update: removing and re-fitting the changed regions", 0.6)
+    update, _ = update_bundle(bundle_dir, result_dir, work / "bundle", cfg.update,
+                              progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f))  # fmt: skip
+    summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
+    _commit_bundle(settings, factory, storage, claim, site, work / "bundle", base.number + 1, base.number,
+                   summary, reporter, result_key)  # fmt: skip
+
+
+def run_in_process(settings: Settings, claim: Claim) -> None:
+    """Entry point of a spawned worker process."""
+    from service.logs import configure_logging
+
+    configure_logging()
+    import scar3d_core.colmap_import  # noqa: F401 - cv2 before pycolmap (see that module)
+
+    run_claim(settings, claim)
+
+
+ProgressFn = Callable[[str, float], None]

@@ -1,0 +1,120 @@
+"""Artifacts (uploads, bundles, change results) through fsspec: a local folder by default, any
+fsspec URL (`s3://bucket/prefix`, `memory://`, ...) when configured. Keys are '/'-separated paths
+made by the service, never by clients."""
+
+from __future__ import annotations
+
+import posixpath
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import fsspec
+from fsspec.implementations.local import LocalFileSystem
+
+CHUNK = 1024 * 1024
+
+
+class StorageError(RuntimeError):
+    """The artifact store could not be read or written."""
+
+
+class Storage:
+    """Blobs under one root of one fsspec filesystem."""
+
+    def __init__(self, url: str, **options: Any) -> None:
+        self.url = url
+        self.fs, root = fsspec.core.url_to_fs(url, **options)
+        self.root = root.rstrip("/")
+        if self.is_local:
+            Path(self.root).mkdir(parents=True, exist_ok=True)
+
+    @property
+    def is_local(self) -> bool:
+        return isinstance(self.fs, LocalFileSystem)
+
+    def path(self, key: str) -> str:
+        clean = posixpath.normpath("/" + key).lstrip("/")
+        if clean != key.strip("/") or clean.startswith(".."):
+            raise ValueError(f"not a storage key: {key!r}")
+        return f"{self.root}/{clean}"
+
+    def local_path(self, key: str) -> Path | None:
+        """The file's path when the store is a local folder (served and read in place)."""
+        return Path(self.path(key)) if self.is_local else None
+
+    def exists(self, key: str) -> bool:
+        return bool(self.fs.exists(self.path(key)))
+
+    def put_bytes(self, key: str, data: bytes) -> None:
+        self._parent(key)
+        with self.fs.open(self.path(key), "wb") as fh:
+            fh.write(data)
+
+    def put_file(self, local: str | Path, key: str) -> None:
+        self._parent(key)
+        self.fs.put_file(str(local), self.path(key))
+
+    def put_dir(self, local: str | Path, key: str) -> list[str]:
+        """Upload every file under `local` to `key/<relative path>`; returns the keys written."""
+        written = []
+        base = Path(local)
+        for file in sorted(p for p in base.rglob("*") if p.is_file()):
+            rel = file.relative_to(base).as_posix()
+            self.put_file(file, f"{key}/{rel}")
+            written.append(f"{key}/{rel}")
+        return written
+
+    def get_dir(self, key: str, local: str | Path) -> Path:
+        """Download `key/...` into `local` (created); returns `local`."""
+        out = Path(local)
+        prefix = self.path(key)
+        for remote in self.fs.find(prefix):
+            rel = posixpath.relpath(remote, prefix)
+            target = out / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            self.fs.get_file(remote, str(target))
+        return out
+
+    def open(self, key: str, mode: str = "rb") -> IO[bytes]:
+        return self.fs.open(self.path(key), mode)  # type: ignore[no-any-return]
+
+    def read_bytes(self, key: str) -> bytes:
+        with self.open(key) as fh:
+            return fh.read()
+
+    def iter_bytes(self, key: str) -> Iterator[bytes]:
+        """The file in chunks, for streaming responses (never the whole file in memory)."""
+        with self.open(key) as fh:
+            while chunk := fh.read(CHUNK):
+                yield chunk
+
+    def size(self, key: str) -> int:
+        return int(self.fs.size(self.path(key)))
+
+    def list(self, key: str) -> list[str]:
+        """Keys of every file under `key`, relative to it."""
+        prefix = self.path(key)
+        if not self.fs.exists(prefix):
+            return []
+        return sorted(posixpath.relpath(p, prefix) for p in self.fs.find(prefix))
+
+    def delete(self, key: str) -> None:
+        path = self.path(key)
+        if self.fs.exists(path):
+            self.fs.rm(path, recursive=True)
+
+    def ping(self) -> None:
+        """Raise StorageError when the store cannot be reached."""
+        try:
+            self.fs.ls(self.root)
+        except FileNotFoundError:
+            if not self.is_local:
+                return  # an empty bucket prefix does not exist until written
+            raise StorageError(f"{self.url}: the artifact folder is missing") from None
+        except Exception as exc:
+            raise StorageError(f"{self.url}: {exc}") from exc
+
+    def _parent(self, key: str) -> None:
+        if self.is_local:
+            Path(self.path(key)).parent.mkdir(parents=True, exist_ok=True)
