@@ -1,4 +1,4 @@
-# Quick start: `make demo` renders a random scene through the CLI; `make test` runs lint, types and tests.
+# Quick start: `make demo` runs the service end to end (synthetic site, baseline, batch, report); `make test` runs lint, types and tests.
 PYTHON ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
@@ -30,7 +30,7 @@ pytest: $(STAMP)
 test: lint typecheck pytest
 
 demo: $(STAMP)
-	$(BIN)/scar3d render random --out demo_out
+	rm -rf demo_out && $(BIN)/scar3d demo --out demo_out
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_render.py --write docs/benchmarks.md

@@ -114,5 +114,26 @@ def openapi(
     typer.echo(f"wrote {out}")
 
 
+DEMO_OUT = Path("demo_out")
+
+
+@app.command()
+def demo(
+    out: Annotated[
+        Path, typer.Option(help="Folder for the scene, the service's data, the report.")
+    ] = DEMO_OUT,
+    full: Annotated[bool, typer.Option(help="Full size: 60 baseline photos, 3000 iterations.")] = False,
+) -> None:
+    """The main job end to end over HTTP on the embedded defaults; prints the report's path."""
+    from service.demo import FULL, DemoConfig, run_demo
+
+    configure_logging()
+    try:
+        report = run_demo(out, FULL if full else DemoConfig(), say=typer.echo)
+    except Exception as exc:
+        raise _fail(exc) from exc
+    typer.echo(f"report: {report.resolve()}")
+
+
 def main() -> None:
     app()

@@ -6,10 +6,6 @@ from __future__ import annotations
 import json
 import os
 import secrets
-import signal
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
@@ -18,9 +14,10 @@ from pathlib import Path
 import httpx
 import pytest
 
+from service.demo import ServerProcess
+
 POSTGRES_ADMIN_URL = os.environ.get("SCAR3D_TEST_POSTGRES", "postgresql://postgres@127.0.0.1:5432/test")
 ADMIN_KEY = "s3d_admin_" + "t" * 40
-SERVER_START_S = 120.0
 JOB_TIMEOUT_S = 600.0
 
 SMALL_PIPELINE = {
@@ -94,23 +91,13 @@ def database_url(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
         yield from _postgres_database()
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-class Server:
-    """`scar3d serve` in its own process group, killable at any moment and restartable on the same state."""
+class Server(ServerProcess):
+    """`scar3d serve` on a test database with the small pipeline settings."""
 
     def __init__(self, root: Path, database_url: str, extra_env: dict[str, str] | None = None) -> None:
-        self.root = root
-        self.port = free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
         config = root / "pipeline.json"
         config.write_text(json.dumps(SMALL_PIPELINE))
-        self.env = {
-            **os.environ,
+        env = {
             "SCAR3D_DATA_DIR": str(root / "data"),
             "SCAR3D_DATABASE_URL": database_url,
             "SCAR3D_ADMIN_KEY": ADMIN_KEY,
@@ -120,51 +107,7 @@ class Server:
             "SCAR3D_MAX_UPLOAD_BYTES": str(48 * 1024 * 1024),
             **(extra_env or {}),
         }
-        self.process: subprocess.Popen[bytes] | None = None
-        self.starts = 0
-
-    @property
-    def log(self) -> str:
-        return "".join((self.root / f"server{i}.log").read_text(errors="replace") for i in range(self.starts))
-
-    def start(self) -> None:
-        log = open(self.root / f"server{self.starts}.log", "wb")  # noqa: SIM115 - kept for the process
-        self.starts += 1
-        command = [
-            sys.executable,
-            "-c",
-            "from service.cli import main; main()",
-            "serve",
-            "--port",
-            str(self.port),
-        ]
-        self.process = subprocess.Popen(command, env=self.env, stdout=log, stderr=subprocess.STDOUT,
-                                        start_new_session=True)  # fmt: skip
-        deadline = time.monotonic() + SERVER_START_S
-        while time.monotonic() < deadline:
-            if self.process.poll() is not None:
-                raise RuntimeError(f"scar3d serve exited:\n{self.log[-3000:]}")
-            try:
-                if httpx.get(f"{self.url}/v1/readyz", timeout=2).status_code == 200:
-                    return
-            except httpx.HTTPError:
-                pass
-            time.sleep(0.3)
-        raise RuntimeError(f"scar3d serve did not get ready:\n{self.log[-3000:]}")
-
-    def kill(self) -> None:
-        """SIGKILL the server and its job processes (a crash, not a shutdown)."""
-        assert self.process is not None
-        os.killpg(self.process.pid, signal.SIGKILL)
-        self.process.wait()
-
-    def stop(self) -> None:
-        if self.process is not None and self.process.poll() is None:
-            os.killpg(self.process.pid, signal.SIGTERM)
-            try:
-                self.process.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                self.kill()
+        super().__init__(root, env)
 
 
 @pytest.fixture(scope="module")

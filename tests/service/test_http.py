@@ -128,6 +128,8 @@ def test_bad_uploads_are_refused_and_nothing_is_stored(server: Server, imported:
                                                        synthetic_site: SyntheticSite) -> None:  # fmt: skip
     writer: httpx.Client = imported["writer"]  # type: ignore[assignment]
     jobs_before = len(writer.get("/v1/sites/lab/jobs").json())
+    artifacts = server.root / "data" / "artifacts"
+    stored_before = sorted(p.relative_to(artifacts) for p in artifacts.rglob("*"))
     good = _files(synthetic_site.post_images[:2])
     corrupt = ("images", ("broken.png", b"\x89PNG\r\n\x1a\n" + b"\x00" * 64, "image/png"))
     body = _problem(writer.post("/v1/sites/lab/batches", files=[*good, corrupt]), 422, "invalid-image")
@@ -167,6 +169,7 @@ def test_bad_uploads_are_refused_and_nothing_is_stored(server: Server, imported:
     _problem(writer.post("/v1/sites/lab/batches", files=good, headers={"Idempotency-Key": "has space"}),
              422, "invalid-idempotency-key")  # fmt: skip
     assert len(writer.get("/v1/sites/lab/jobs").json()) == jobs_before
+    assert sorted(p.relative_to(artifacts) for p in artifacts.rglob("*")) == stored_before  # nothing stored
     with admin(server) as a:
         a.post("/v1/sites", json={"name": "empty"})
         _problem(a.post("/v1/sites/empty/batches", files=good), 409, "no-baseline")

@@ -74,7 +74,8 @@ def test_storage_round_trips_folders_and_refuses_escaping_keys(url: str, tmp_pat
     (src / "sub" / "b.bin").write_bytes(b"\0\1")
     assert store.put_dir(src, "sites/1/v1") == ["sites/1/v1/a.txt", "sites/1/v1/sub/b.bin"]
     assert store.list("sites/1/v1") == ["a.txt", "sub/b.bin"]
-    assert b"".join(store.iter_bytes("sites/1/v1/sub/b.bin")) == b"\0\1" and store.size("sites/1/v1/a.txt") == 1
+    assert b"".join(store.iter_bytes("sites/1/v1/sub/b.bin")) == b"\0\1"
+    assert store.size("sites/1/v1/a.txt") == 1
     out = store.get_dir("sites/1/v1", tmp_path / "out")
     assert (out / "sub" / "b.bin").read_bytes() == b"\0\1"
     for bad in ("../x", "a/../../x", "/etc/passwd/../../x"):
@@ -245,7 +246,8 @@ def test_the_body_limit_refuses_declared_and_streamed_bodies() -> None:
             yield b"x" * 500
         yield b"\r\n--b--\r\n"
 
-    streamed = client.post("/up", content=chunks(), headers={"Content-Type": "multipart/form-data; boundary=b"})
+    multipart = {"Content-Type": "multipart/form-data; boundary=b"}
+    streamed = client.post("/up", content=chunks(), headers=multipart)
     assert streamed.status_code == 413
 
 
