@@ -39,10 +39,12 @@ class DemoConfig:
 
     layout_seed: int = 1
     """Room of the synthetic generator."""
-    change: str = "insert"
+    change: str = "remove"
     """What changes between the baseline and the batch: insert, remove, translate, rotate, mixed."""
     objects: int = 1
     """Changed objects."""
+    seed: int = 0
+    """Seed of the change and of the post-change cameras."""
     pre_views: int = 30
     """Dense baseline photos."""
     post_views: int = 4
@@ -136,7 +138,9 @@ def run_demo(out: Path, config: DemoConfig, say=print) -> Path:  # type: ignore[
         f"{config.post_views} after a change)"
     )
     scenario = replace(
-        ScenarioConfig(layout_seed=config.layout_seed, change=config.change, objects=config.objects),
+        ScenarioConfig(
+            layout_seed=config.layout_seed, change=config.change, objects=config.objects, seed=config.seed
+        ),
         cameras=CameraConfig(pre_views=config.pre_views, post_views=config.post_views, test_views=0),
     )
     scene_dir = out / "scene"

@@ -294,6 +294,8 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         assert client.version("lab", etag=latest["etag"]) is None
         client.download("lab", "latest", "bundle.zip", tmp_path / "v2.zip")
         assert "lab-v2/manifest.json" in zipfile.ZipFile(tmp_path / "v2.zip").namelist()
+    metrics = writer.get("/v1/metrics").text
+    assert 'scar3d_job_stage_seconds_count{kind="batch",stage="register"} 1.0' in metrics
     jobs = writer.get("/v1/sites/lab/jobs", params={"state": "succeeded"}).json()
     assert job_id in [j["id"] for j in jobs]
     deadline = time.monotonic() + 30
@@ -329,7 +331,14 @@ def test_a_crashed_server_finishes_the_job_with_exactly_one_new_version(
 ) -> None:
     writer: httpx.Client = imported["writer"]  # type: ignore[assignment]
     before = [v["number"] for v in writer.get("/v1/sites/lab/versions").json()]
-    job_id = writer.post("/v1/sites/lab/batches", files=_files(synthetic_site.post_images)).json()["id"]
+    # This batch also carries the photos' intrinsics (a cameras.json keyed by file name).
+    cameras = json.loads((synthetic_site.scene.root / "cameras.json").read_text())  # type: ignore[attr-defined]
+    intrinsics = {f"{p.stem}.png": cameras[p.stem] for p in synthetic_site.post_images}
+    files = [
+        *_files(synthetic_site.post_images),
+        ("intrinsics", ("i.json", json.dumps(intrinsics).encode(), "application/json")),
+    ]
+    job_id = writer.post("/v1/sites/lab/batches", files=files).json()["id"]
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
         job = writer.get(f"/v1/jobs/{job_id}").json()
