@@ -114,6 +114,36 @@ def openapi(
     typer.echo(f"wrote {out}")
 
 
+@app.command()
+def worker(
+    queues: Annotated[
+        str | None, typer.Option(help="Comma-separated queues (default SCAR3D_QUEUE; GPU workers: gpu).")
+    ] = None,
+    concurrency: Annotated[int, typer.Option(min=1, help="Jobs run at once (one process each).")] = 1,
+) -> None:
+    """Run jobs from the Celery broker (SCAR3D_EXECUTOR=celery on the API side)."""
+    import socket
+
+    from service.db.migrate import MigrationError, check_current
+    from service.jobs.celery_app import make_celery, start_sweeper
+
+    configure_logging()
+    settings = _settings()
+    try:
+        check_current(settings.resolved_database_url)
+    except MigrationError as exc:
+        raise _fail(exc) from exc
+    celery = make_celery(settings)
+    stop = start_sweeper(settings)
+    log.info(log_event("worker_started", queues=queues or settings.queue, concurrency=concurrency))
+    try:
+        celery.worker_main(["worker", "--queues", queues or settings.queue, "--concurrency", str(concurrency),
+                            "--pool", "prefork", "--loglevel", "INFO", "--without-gossip", "--without-mingle",
+                            "--hostname", f"scar3d-{os.getpid()}@{socket.gethostname()}"])  # fmt: skip
+    finally:
+        stop.set()
+
+
 DEMO_OUT = Path("demo_out")
 
 

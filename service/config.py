@@ -29,8 +29,26 @@ class Settings(BaseSettings):
     admin_key: SecretStr | None = None
     """Admin API key (creates sites and site keys). Unset: `scar3d serve` makes one and writes it to
     `<data_dir>/admin_key` (mode 0600); it is never logged."""
-    executor: Literal["local"] = "local"
-    """Where jobs run: 'local' = worker processes started by `scar3d serve`."""
+    executor: Literal["local", "celery"] = "local"
+    """Where jobs run: 'local' = worker processes started by `scar3d serve`; 'celery' = `scar3d worker`
+    processes on any machine, fed job ids through the broker."""
+    broker_url: str = "redis://127.0.0.1:6379/0"
+    """Celery broker (executor 'celery')."""
+    queue: str = "scar3d"
+    """Celery queue of jobs that need no GPU."""
+    gpu_queue: str = "gpu"
+    """Celery queue of the job kinds in `gpu_job_kinds` (workers started with `--queues gpu`)."""
+    gpu_job_kinds: tuple[str, ...] = ()
+    """Job kinds sent to the GPU queue, e.g. ["build"] when GPU workers train baselines."""
+    visibility_timeout_s: float = Field(default=12 * 3600, gt=0)
+    """Redis broker: an unacknowledged job message is re-delivered after this long; longer than the
+    longest job (a duplicate delivery is harmless: the database lease decides who runs)."""
+    sweep_s: float = Field(default=15.0, gt=0)
+    """`scar3d worker`: how often it re-queues jobs whose worker was lost, re-sends runnable jobs no
+    worker has taken and sends webhooks."""
+    redispatch_s: float = Field(default=300.0, gt=0)
+    """A runnable queued job whose message was sent this long ago without a worker taking it is sent
+    again (the message was lost, e.g. with a broker restart without persistence)."""
     workers: int = Field(default=1, ge=0)
     """Jobs run at once by the embedded pool (0: accept jobs but run none, e.g. on an API-only replica)."""
     poll_interval_s: float = Field(default=0.5, gt=0)

@@ -28,16 +28,21 @@ objects and commits the next scene version. Errors are RFC 9457 problem+json."""
 
 
 def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastAPI:
-    """The app; with `run_jobs` (and settings.workers > 0) it runs the embedded worker pool."""
+    """The app; with `run_jobs` (and settings.workers > 0) it runs the embedded worker pool, or with
+    executor 'celery' it sends new jobs to `scar3d worker` processes through the broker."""
     settings = settings or Settings()
     configure_logging()
     engine = make_engine(settings.resolved_database_url)
     factory = make_sessionmaker(engine)
     storage = Storage(settings.resolved_storage_url)
     metrics = Metrics(factory)
-    executor = (
-        LocalExecutor(settings, factory, metrics.job_finished) if run_jobs and settings.workers else None
-    )
+    embedded = settings.executor == "local" and run_jobs and settings.workers > 0
+    executor = LocalExecutor(settings, factory, metrics.job_finished) if embedded else None
+    state = AppState(settings, factory, storage)
+    if settings.executor == "celery":
+        from service.jobs.celery_app import CeleryDispatcher
+
+        state.dispatch = CeleryDispatcher(settings, factory)
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
@@ -52,7 +57,7 @@ def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastA
             engine.dispose()
 
     app = FastAPI(title="scar3d", version=__version__, description=DESCRIPTION, lifespan=lifespan)
-    app.state.scar3d = AppState(settings, factory, storage)
+    app.state.scar3d = state
     app.state.metrics = metrics
     app.state.executor = executor
     errors.install(app)

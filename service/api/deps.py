@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hmac
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
@@ -18,11 +18,17 @@ from service.security import Principal, hash_key, key_prefix, matches
 from service.storage import Storage
 
 
+def _no_dispatch(public_id: str, kind: str) -> None:
+    """The embedded pool finds new jobs in the database by itself."""
+
+
 @dataclass
 class AppState:
     settings: Settings
     factory: sessionmaker[Session]
     storage: Storage
+    dispatch: Callable[[str, str], None] = _no_dispatch
+    """Called with (job id, kind) once a new job is committed (the Celery executor enqueues it)."""
 
 
 def get_state(request: Request) -> AppState:

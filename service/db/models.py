@@ -138,6 +138,8 @@ class Job(Base):
     started_at: Mapped[datetime | None] = mapped_column(nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(nullable=True)
     heartbeat_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    dispatched_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    """When the job's id was last sent to the Celery broker (executor 'celery')."""
     base_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
     result_version: Mapped[int | None] = mapped_column(Integer, nullable=True)
     result_location: Mapped[str | None] = mapped_column(Text, nullable=True)

@@ -19,7 +19,7 @@ from service.db.models import Job, utcnow
 from service.db.session import transaction
 from service.jobs.queue import Claim, claim_next, recover
 from service.jobs.runner import run_in_process
-from service.jobs.webhooks import deliver
+from service.jobs.webhooks import send_webhooks
 from service.logs import log_event
 
 log = logging.getLogger("scar3d.executor")
@@ -102,7 +102,7 @@ class LocalExecutor:
             self.running[claim.job_id] = _Running(claim, process)
             log.info(log_event("job_claimed", job=claim.public_id, attempt=claim.attempts, pid=process.pid))
         self._enforce_cancels()
-        self._send_webhooks()
+        send_webhooks(self.settings, self.factory)
 
     def _reap(self) -> None:
         for job_id, run in list(self.running.items()):
@@ -142,23 +142,3 @@ class LocalExecutor:
                         .values(state="cancelled", stage="cancelled", lease=None, finished_at=utcnow())
                     )
                 log.info(log_event("job_terminated", job=run.claim.public_id, reason="cancel grace elapsed"))
-
-    def _send_webhooks(self) -> None:
-        with transaction(self.factory) as db:
-            due = db.scalars(
-                select(Job.id).where(
-                    Job.webhook_url.is_not(None),
-                    Job.webhook_state.is_(None),
-                    Job.state.in_(("succeeded", "failed", "cancelled")),
-                )
-            ).all()
-        for job_id in due:
-            with transaction(self.factory) as db:
-                taken = db.execute(
-                    update(Job)
-                    .where(Job.id == job_id, Job.webhook_state.is_(None))
-                    .values(webhook_state="sending")
-                )
-                if taken.rowcount != 1:  # type: ignore[attr-defined]
-                    continue
-            threading.Thread(target=deliver, args=(self.settings, self.factory, job_id), daemon=True).start()

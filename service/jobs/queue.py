@@ -37,46 +37,74 @@ class Claim:
     attempts: int
 
 
-def claim_next(factory: sessionmaker[Session], max_attempts: int) -> Claim | None:
-    """Take the oldest runnable queued job: no earlier job of its site is queued or running."""
+def runnable():  # type: ignore[no-untyped-def]
+    """SQL condition: the job is queued and no earlier job of its site is queued or running."""
     other = aliased(Job)
     blocked = exists().where(
         and_(other.site_id == Job.site_id, other.id < Job.id, other.state.in_(("queued", "running")))
     )
     running = exists().where(and_(other.site_id == Job.site_id, other.state == "running"))
+    return and_(Job.state == "queued", ~blocked, ~running)
+
+
+def _take(factory: sessionmaker[Session], job_id: int, max_attempts: int) -> Claim | None:
+    """Compare-and-set one queued job to running under a fresh lease (None: someone else took it)."""
+    lease = secrets.token_hex(8)
+    now = utcnow()
     with transaction(factory) as db:
-        candidates = db.scalars(
-            select(Job.id).where(Job.state == "queued", ~blocked, ~running).order_by(Job.id).limit(8)
-        ).all()
+        done = db.execute(
+            update(Job)
+            .where(Job.id == job_id, Job.state == "queued")
+            .values(
+                state="running",
+                lease=lease,
+                attempts=Job.attempts + 1,
+                started_at=now,
+                heartbeat_at=now,
+                stage="starting",
+                error=None,
+                error_type=None,
+            )  # fmt: skip
+        )
+        if done.rowcount != 1:  # type: ignore[attr-defined]
+            return None
+        job = db.get(Job, job_id)
+        assert job is not None
+        if job.attempts > max_attempts:
+            job.state, job.finished_at, job.lease = "failed", now, None
+            job.error_type = "too-many-attempts"
+            job.error = f"the job was interrupted {job.attempts - 1} times; giving up (max_attempts)"
+            return None
+        return Claim(job_id, job.public_id, lease, job.attempts)
+
+
+def claim_next(factory: sessionmaker[Session], max_attempts: int) -> Claim | None:
+    """Take the oldest runnable queued job: no earlier job of its site is queued or running."""
+    with transaction(factory) as db:
+        candidates = db.scalars(select(Job.id).where(runnable()).order_by(Job.id).limit(8)).all()
     for job_id in candidates:
-        lease = secrets.token_hex(8)
-        now = utcnow()
-        with transaction(factory) as db:
-            done = db.execute(
-                update(Job)
-                .where(Job.id == job_id, Job.state == "queued")
-                .values(
-                    state="running",
-                    lease=lease,
-                    attempts=Job.attempts + 1,
-                    started_at=now,
-                    heartbeat_at=now,
-                    stage="starting",
-                    error=None,
-                    error_type=None,
-                )  # fmt: skip
-            )
-            if done.rowcount != 1:  # type: ignore[attr-defined]
-                continue
-            job = db.get(Job, job_id)
-            assert job is not None
-            if job.attempts > max_attempts:
-                job.state, job.finished_at, job.lease = "failed", now, None
-                job.error_type = "too-many-attempts"
-                job.error = f"the job was interrupted {job.attempts - 1} times; giving up (max_attempts)"
-                continue
-            return Claim(job_id, job.public_id, lease, job.attempts)
+        claim = _take(factory, job_id, max_attempts)
+        if claim is not None:
+            return claim
     return None
+
+
+def claim_job(factory: sessionmaker[Session], public_id: str, max_attempts: int) -> tuple[Claim | None, str]:
+    """Take one named job if it may run now; else (None, its state: 'queued' when it must wait its
+    turn, 'running' when another attempt holds it, a finished state, or 'missing')."""
+    with transaction(factory) as db:
+        row = db.execute(select(Job.id, Job.state).where(Job.public_id == public_id)).first()
+        if row is None:
+            return None, "missing"
+        job_id, state = row
+        may_run = db.scalar(select(Job.id).where(Job.id == job_id, runnable())) is not None
+    if not may_run:
+        return None, state
+    claim = _take(factory, job_id, max_attempts)
+    if claim is not None:
+        return claim, "running"
+    with transaction(factory) as db:
+        return None, db.scalar(select(Job.state).where(Job.id == job_id)) or "missing"
 
 
 def report(factory: sessionmaker[Session], claim: Claim, stage: str, progress: float,
@@ -174,7 +202,7 @@ def recover(factory: sessionmaker[Session], stale_after_s: float | None = None) 
                 job.state, job.finished_at, job.stage = "cancelled", utcnow(), "cancelled"
             else:
                 job.state, job.stage = "queued", "re-queued after an interrupted attempt"
-            job.lease = None
+            job.lease, job.dispatched_at = None, None
         return [j.public_id for j in jobs]
 
 

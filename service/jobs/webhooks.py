@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import logging
+import threading
 import time
 
 import httpx
+from sqlalchemy import and_, select, update
 from sqlalchemy.orm import Session, sessionmaker
 
 from service.config import Settings
@@ -57,3 +59,24 @@ def deliver(settings: Settings, factory: sessionmaker[Session], job_id: int) -> 
         if row is not None:
             row.webhook_state = "delivered" if ok else "failed"
     return ok
+
+
+def send_webhooks(settings: Settings, factory: sessionmaker[Session]) -> None:
+    """Start delivery (one thread each) for finished jobs whose webhook was not sent yet.
+
+    The 'sending' mark is a compare-and-set, so two processes never deliver the same webhook."""
+    with transaction(factory) as db:
+        due = db.scalars(
+            select(Job.id).where(
+                Job.webhook_url.is_not(None),
+                Job.webhook_state.is_(None),
+                Job.state.in_(("succeeded", "failed", "cancelled")),
+            )
+        ).all()
+    for job_id in due:
+        with transaction(factory) as db:
+            unsent = and_(Job.id == job_id, Job.webhook_state.is_(None))
+            taken = db.execute(update(Job).where(unsent).values(webhook_state="sending"))
+            if taken.rowcount != 1:  # type: ignore[attr-defined]
+                continue
+        threading.Thread(target=deliver, args=(settings, factory, job_id), daemon=True).start()

@@ -130,6 +130,8 @@ async def upload_baseline(
     job, created = store_batch(db, state.storage, site, "import" if ply is not None else "baseline",
                                "import" if ply is not None else "build", checked, options, idempotency_key,
                                webhook_url, extra)  # fmt: skip
+    if created:
+        state.dispatch(job.public_id, job.kind)
     return _accepted(response, job_public(db, job), created)
 
 
@@ -167,6 +169,8 @@ async def upload_batch(
             options[field] = raw
     job, created = store_batch(db, state.storage, site, "post", "batch", checked, options, idempotency_key,
                                webhook_url)  # fmt: skip
+    if created:
+        state.dispatch(job.public_id, job.kind)
     return _accepted(response, job_public(db, job), created)
 
 
