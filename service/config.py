@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from scar3d_core.configio import load_config
 from scar3d_core.pipeline import PipelineConfig
+from service.storage import Storage
 
 MiB = 1024 * 1024
 
@@ -26,6 +27,9 @@ class Settings(BaseSettings):
     """SQLAlchemy URL; empty: SQLite at `<data_dir>/scar3d.db`. PostgreSQL: postgresql+psycopg://..."""
     storage_url: str = ""
     """fsspec URL of the artifact store (bundles, uploads, results); empty: `<data_dir>/artifacts`."""
+    storage_options: dict[str, Any] = Field(default_factory=dict)
+    """fsspec options of the store as JSON, e.g. for an S3-compatible server:
+    {"key": "...", "secret": "...", "client_kwargs": {"endpoint_url": "http://minio:9000"}}."""
     admin_key: SecretStr | None = None
     """Admin API key (creates sites and site keys). Unset: `scar3d serve` makes one and writes it to
     `<data_dir>/admin_key` (mode 0600); it is never logged."""
@@ -90,6 +94,10 @@ class Settings(BaseSettings):
     @property
     def resolved_storage_url(self) -> str:
         return self.storage_url or str((self.data_dir / "artifacts").resolve())
+
+    def storage(self) -> Storage:
+        """The artifact store these settings name."""
+        return Storage(self.resolved_storage_url, **self.storage_options)
 
     @property
     def scratch_dir(self) -> Path:

@@ -5,6 +5,7 @@ made by the service, never by clients."""
 from __future__ import annotations
 
 import posixpath
+import shutil
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
@@ -13,6 +14,9 @@ import fsspec
 from fsspec.implementations.local import LocalFileSystem
 
 CHUNK = 1024 * 1024
+STREAM_BLOCK = 5 * 1024 * 1024
+"""Buffer of remote reads and writes (S3's smallest multipart part): large files are streamed
+through it, never held in memory whole (fsspec's S3 default is 50 MiB)."""
 
 
 class StorageError(RuntimeError):
@@ -53,7 +57,11 @@ class Storage:
 
     def put_file(self, local: str | Path, key: str) -> None:
         self._parent(key)
-        self.fs.put_file(str(local), self.path(key))
+        if self.is_local:
+            self.fs.put_file(str(local), self.path(key))
+            return
+        with open(local, "rb") as src, self.open(key, "wb") as dst:
+            shutil.copyfileobj(src, dst, CHUNK)
 
     def put_dir(self, local: str | Path, key: str) -> list[str]:
         """Upload every file under `local` to `key/<relative path>`; returns the keys written."""
@@ -73,11 +81,14 @@ class Storage:
             rel = posixpath.relpath(remote, prefix)
             target = out / rel
             target.parent.mkdir(parents=True, exist_ok=True)
-            self.fs.get_file(remote, str(target))
+            with self.fs.open(remote, "rb", block_size=STREAM_BLOCK) as src, open(target, "wb") as dst:
+                shutil.copyfileobj(src, dst, CHUNK)
         return out
 
     def open(self, key: str, mode: str = "rb") -> IO[bytes]:
-        return self.fs.open(self.path(key), mode)  # type: ignore[no-any-return]
+        if self.is_local:
+            return self.fs.open(self.path(key), mode)  # type: ignore[no-any-return]
+        return self.fs.open(self.path(key), mode, block_size=STREAM_BLOCK)  # type: ignore[no-any-return]
 
     def read_bytes(self, key: str) -> bytes:
         with self.open(key) as fh:

@@ -18,7 +18,6 @@ from service.db.session import make_engine, make_sessionmaker
 from service.jobs.executor import LocalExecutor
 from service.logs import configure_logging, log_event
 from service.metrics import Metrics
-from service.storage import Storage
 
 log = logging.getLogger("scar3d.api")
 
@@ -34,7 +33,7 @@ def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastA
     configure_logging()
     engine = make_engine(settings.resolved_database_url)
     factory = make_sessionmaker(engine)
-    storage = Storage(settings.resolved_storage_url)
+    storage = settings.storage()
     metrics = Metrics(factory)
     embedded = settings.executor == "local" and run_jobs and settings.workers > 0
     executor = LocalExecutor(settings, factory, metrics.job_finished) if embedded else None

@@ -104,7 +104,7 @@ class _Reporter:
 def run_claim(settings: Settings, claim: Claim) -> None:
     """Run one claimed attempt to its end: succeeded (maybe with a new version), failed or cancelled."""
     factory = make_sessionmaker(make_engine(settings.resolved_database_url))
-    storage = Storage(settings.resolved_storage_url)
+    storage = settings.storage()
     reporter = _Reporter(factory, claim, settings.heartbeat_s)
     scratch = Path(settings.scratch_dir)
     scratch.mkdir(parents=True, exist_ok=True)
