@@ -78,6 +78,21 @@ async def _load(
     }
 
 
+def _copy_baseline(client: Client, site: str, folder: Path) -> dict[str, object]:
+    """Version 1 of a site as the files of an import (PLY, COLMAP model, images)."""
+    import zipfile
+
+    shutil.rmtree(folder, ignore_errors=True)
+    client.download(site, 1, "bundle.zip", folder / "bundle.zip")
+    zipfile.ZipFile(folder / "bundle.zip").extractall(folder)
+    root = folder / f"{site}-v1"
+    return {
+        "images": sorted((root / "images").iterdir()),
+        "ply": root / "scene.ply",
+        "colmap": sorted((root / "sfm").glob("*.bin")),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
@@ -111,17 +126,22 @@ def main() -> None:
     server.start()
     try:
         with Client(server.url, key) as client:
-            client.create_site("load")
-            build = client.upload_baseline("load", sorted((scene / "pre" / "images").iterdir()))
+            # Two sites on the same baseline: the batch runs against version 1 of each, alone and
+            # under load (a second batch on one site would compare against the updated version).
+            client.create_site("alone")
+            build = client.upload_baseline("alone", sorted((scene / "pre" / "images").iterdir()))
             client.wait(build["id"], WaitPolicy(timeout_s=3600))
+            client.create_site("load")
+            copy = _copy_baseline(client, "alone", args.work / "v1")
+            client.wait(client.upload_baseline("load", **copy)["id"], WaitPolicy(timeout_s=600))
             post = sorted((scene / "post" / "images").iterdir())
             jobs = {}
-            for label in ("alone", "under load"):
+            for label, site in (("alone", "alone"), ("under load", "load")):
                 t0 = time.perf_counter()
-                job = client.upload_batch("load", post)
+                job = client.upload_batch(site, post)
                 load = None
                 if label == "under load":
-                    load = asyncio.run(_load(server.url, key, job["id"], "load", args.clients, args.seconds))
+                    load = asyncio.run(_load(server.url, key, job["id"], site, args.clients, args.seconds))
                 done = client.wait(job["id"], WaitPolicy(timeout_s=3600))
                 jobs[label] = {
                     "seconds": time.perf_counter() - t0,

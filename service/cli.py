@@ -100,7 +100,8 @@ def serve(
     except MigrationError as exc:
         raise _fail(exc) from exc
     _admin_key(settings)
-    uvicorn.run(create_app(settings), host=host, port=port, log_level="info", access_log=False)
+    uvicorn.run(create_app(settings), host=host, port=port, log_level="info", access_log=False,
+                timeout_keep_alive=int(settings.keep_alive_s))  # fmt: skip
 
 
 @app.command()

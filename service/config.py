@@ -75,6 +75,8 @@ class Settings(BaseSettings):
     """Largest image (width x height) accepted; larger files are refused before decoding."""
     max_render_pixels: int = Field(default=4_000_000, gt=0)
     """Largest render the `/render` endpoint makes."""
+    keep_alive_s: float = Field(default=30.0, gt=0)
+    """Idle HTTP keep-alive connections are closed after this long (pollers reuse theirs)."""
     retry_after_s: int = Field(default=2, ge=1)
     """`Retry-After` sent with a job that has not finished."""
     webhook_attempts: int = Field(default=5, ge=1)
