@@ -523,6 +523,44 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/HTTPValidationError'
+  /v1/jobs/{job_id}/recording.rrd:
+    get:
+      tags:
+      - jobs
+      summary: Recording
+      description: 'The job''s rerun recording; with the signed `token` of the job''s
+        links no key is needed (the
+
+        rerun web viewer opens it by URL), and CORS allows any origin.'
+      operationId: recording_v1_jobs__job_id__recording_rrd_get
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      - name: token
+        in: query
+        required: false
+        schema:
+          anyOf:
+          - type: string
+          - type: 'null'
+          description: Signed link token from the job's links.
+          title: Token
+        description: Signed link token from the job's links.
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/octet-stream: {}
+        '422':
+          description: Validation Error
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/HTTPValidationError'
   /v1/jobs/{job_id}/views/{name}/{kind}.png:
     get:
       tags:

@@ -31,6 +31,7 @@ from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.sfm.reconstruct import SfmConfig, reconstruct
 from scar3d_core.train.baseline import TrainConfig, train_baseline
 from scar3d_core.update import UpdateConfig, UpdateResult, UpdateView, update_scene
+from scar3d_core.viz import RecordingConfig, write_recording
 
 Progress = Callable[[str, float], None]
 """progress(stage, fraction done of the whole job)"""
@@ -63,6 +64,8 @@ class PipelineConfig:
     """Change detection on the registered photos."""
     update: UpdateConfig = field(default_factory=UpdateConfig)
     """The local scene update that makes the next version."""
+    recording: RecordingConfig = field(default_factory=RecordingConfig)
+    """The rerun recording written with each change result."""
 
 
 def build_baseline(
@@ -261,8 +264,11 @@ def detect_batch(
     intrinsics: dict[str, Camera] | None = None,
     priors: dict[str, torch.Tensor] | None = None,
     progress: Progress | None = None,
+    recording: RecordingConfig | None = None,
+    recording_id: str | None = None,
 ) -> tuple[list[Registration], DetectionResult, Path]:
-    """Register a batch against a bundle, detect changes, write the change result bundle to `out`."""
+    """Register a batch against a bundle, detect changes, write the change result bundle to `out`
+    (with `recording.rrd` unless `recording.enabled` is off)."""
     report = progress or (lambda stage, fraction: None)
     if Path(out).exists():
         raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
@@ -281,8 +287,14 @@ def detect_batch(
                                progress=lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
     detection.seconds["total_detection"] = time.perf_counter() - t0
     detection.seconds["registration"] = sum(r.seconds for r in regs)
+    photo_of = {cam.name: photo for cam, photo in views}
     path = write_result(out, regs, detection, {"bundle": str(bundle_dir), "base_version": bundle.version},
-                        photos={cam.name: photo for cam, photo in views})  # fmt: skip
+                        photos=photo_of)  # fmt: skip
+    rec = recording or RecordingConfig()
+    if rec.enabled:
+        report("detect: writing the rerun recording", 1.0)
+        write_recording(path / "recording.rrd", bundle.model, bundle.cameras, detection, photo_of,
+                        recording_id or path.name, rec)  # fmt: skip
     return regs, detection, path
 
 

@@ -75,6 +75,11 @@ class Settings(BaseSettings):
     """Largest image (width x height) accepted; larger files are refused before decoding."""
     max_render_pixels: int = Field(default=4_000_000, gt=0)
     """Largest render the `/render` endpoint makes."""
+    public_url: str = ""
+    """The API's address as clients see it (e.g. https://scar3d.example.org), for absolute links
+    such as the rerun web viewer's; empty: the address of each request."""
+    recording_link_s: float = Field(default=24 * 3600, gt=0)
+    """A job's signed recording link (openable by the rerun web viewer without a key) is valid this long."""
     keep_alive_s: float = Field(default=30.0, gt=0)
     """Idle HTTP keep-alive connections are closed after this long (pollers reuse theirs)."""
     retry_after_s: int = Field(default=2, ge=1)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 KEY_PREFIX = "s3d"
 PREFIX_BYTES = 6
 SECRET_BYTES = 32
+SIGNATURE_HEX = 32
 
 
 @dataclass(frozen=True)
@@ -49,3 +50,16 @@ def key_prefix(key: str) -> str | None:
 
 def matches(key: str, stored_hash: str) -> bool:
     return hmac.compare_digest(hash_key(key).encode(), stored_hash.encode())
+
+
+def sign(secret: str, subject: str, expires: int) -> str:
+    """A link token for `subject` valid until `expires` (unix seconds): `<expires>.<hmac>`."""
+    digest = hmac.new(secret.encode(), f"{subject}:{expires}".encode(), hashlib.sha256).hexdigest()
+    return f"{expires}.{digest[:SIGNATURE_HEX]}"
+
+
+def verify(secret: str, subject: str, token: str, now: float) -> bool:
+    expires, _, _ = token.partition(".")
+    if not expires.isdigit() or int(expires) < now:
+        return False
+    return hmac.compare_digest(sign(secret, subject, int(expires)).encode(), token.encode())

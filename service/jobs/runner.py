@@ -285,6 +285,8 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
             intrinsics,
             priors,  # type: ignore[arg-type]
             progress=lambda s, f: reporter(s, 0.05 + 0.55 * f),
+            recording=cfg.recording,
+            recording_id=claim.public_id,
         )
     except Scar3dError as exc:
         kind = "registration-failed" if "could be registered" in str(exc) else "pipeline-error"

@@ -287,6 +287,24 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         _problem(writer.get(f"/v1/jobs/{job_id}/views/..%2F..%2Fetc/change.png"), 404, "not-found")
         _problem(writer.get(f"/v1/jobs/{job_id}/views/nothere/change.png"), 404, "view-not-found")
 
+        # The rerun recording: a signed link the web viewer opens without a key (CORS), or the key.
+        links = writer.get(f"/v1/jobs/{job_id}").json()["links"]
+        assert "app.rerun.io" in links["viewer"] and "recording.rrd" in links["viewer"]
+        rrd = httpx.get(server.url + links["recording"])
+        assert rrd.status_code == 200 and rrd.headers["access-control-allow-origin"] == "*"
+        (tmp_path / "recording.rrd").write_bytes(rrd.content)
+        from tests.viz.test_recording import _entities
+
+        entities, _ = _entities(tmp_path / "recording.rrd")
+        assert {
+            "/world/gaussians",
+            "/world/post/post_0000/changes",
+            "/world/post/post_0000/photo",
+        } <= entities
+        forged = links["recording"].rsplit(".", 1)[0] + "." + "0" * 32
+        _problem(httpx.get(server.url + forged), 403, "forbidden")
+        _problem(httpx.get(f"{server.url}/v1/jobs/{job_id}/recording.rrd"), 401, "unauthorized")
+        assert writer.get(f"/v1/jobs/{job_id}/recording.rrd").content == rrd.content
         latest = client.version("lab")
         assert (
             latest is not None and latest["number"] == 2 and latest["parent"] == 1 and latest["job"] == job_id

@@ -2,21 +2,26 @@
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import json
 import re
+import time
 from pathlib import Path
 from typing import Annotated, Any, Literal
+from urllib.parse import quote
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
-from service.api.deps import ReadJob, ReadSite, SessionDep, StateDep, WriteJob
+from service.api.deps import ReadJob, ReadSite, SessionDep, StateDep, WriteJob, get_principal, readable_job
 from service.api.errors import ApiError
 from service.api.present import job_public
 from service.api.schemas import JobPublic
 from service.db import crud
 from service.db.models import Job
 from service.jobs.queue import cancel
+from service.security import sign, verify
 
 router = APIRouter(tags=["jobs"])
 
@@ -29,11 +34,35 @@ def _polling_headers(state: StateDep, job: Job, response: Response) -> None:
         response.headers["Retry-After"] = str(state.settings.retry_after_s)
 
 
+def _recording_links(state: StateDep, job: Job, request: Request) -> dict[str, str]:
+    """A signed link to the job's rerun recording (no key needed) and the web viewer opening it."""
+    if job.state != "succeeded" or not job.result_location or not _secret(state):
+        return {}
+    import rerun
+
+    expires = int(time.time() + state.settings.recording_link_s)
+    path = f"/v1/jobs/{job.public_id}/recording.rrd?token={sign(_secret(state), job.public_id, expires)}"
+    base = state.settings.public_url.rstrip("/") or str(request.base_url).rstrip("/")
+    viewer = f"https://app.rerun.io/version/{rerun.__version__}/?url={quote(base + path, safe='')}"
+    return {"recording": path, "viewer": viewer}
+
+
+def _secret(state: StateDep) -> str:
+    admin = state.settings.admin_key_value()
+    return (
+        hmac.new((admin or "").encode(), b"scar3d recording links", hashlib.sha256).hexdigest()
+        if admin
+        else ""
+    )
+
+
 @router.get("/jobs/{job_id}", response_model=JobPublic)
-def get_job(job: ReadJob, db: SessionDep, state: StateDep, response: Response) -> JobPublic:
+def get_job(job: ReadJob, db: SessionDep, state: StateDep, response: Response, request: Request) -> JobPublic:
     """State, stage and progress; `Retry-After` while the job has not finished."""
     _polling_headers(state, job, response)
-    return job_public(db, job)
+    public = job_public(db, job)
+    public.links.update(_recording_links(state, job, request))
+    return public
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=JobPublic)
@@ -96,6 +125,40 @@ def job_result(job: ReadJob, db: SessionDep, state: StateDep) -> dict[str, Any]:
         "objects": doc.get("objects", []),
         "seconds": doc.get("seconds", {}),
     }
+
+
+CORS = {"Access-Control-Allow-Origin": "*", "Access-Control-Expose-Headers": "Content-Length"}
+
+
+@router.get("/jobs/{job_id}/recording.rrd", response_class=Response,
+            responses={200: {"content": {"application/octet-stream": {}}}})  # fmt: skip
+def recording(
+    job_id: str,
+    db: SessionDep,
+    state: StateDep,
+    request: Request,
+    token: Annotated[str | None, Query(description="Signed link token from the job's links.")] = None,
+) -> Response:
+    """The job's rerun recording; with the signed `token` of the job's links no key is needed (the
+    rerun web viewer opens it by URL), and CORS allows any origin."""
+    if token is not None:
+        job = crud.get_job(db, job_id)
+        if job is None or not _secret(state) or not verify(_secret(state), job_id, token, time.time()):
+            raise ApiError(
+                403, "forbidden", "the recording link is invalid or expired; GET the job for a new one"
+            )
+    else:
+        job = readable_job(job_id, db, get_principal(request, state, db))
+    _result_doc(state, job)  # 409 while the job has not succeeded
+    key = f"{job.result_location}/recording.rrd"
+    if not state.storage.exists(key):
+        raise ApiError(404, "no-recording", f"job {job.public_id} has no recording (recordings were off)")
+    local = state.storage.local_path(key)
+    if local is not None:
+        return FileResponse(local, media_type="application/octet-stream", headers=CORS)
+    return StreamingResponse(
+        state.storage.iter_bytes(key), media_type="application/octet-stream", headers=CORS
+    )
 
 
 @router.get("/jobs/{job_id}/views/{name}/{kind}.png", response_class=Response,
