@@ -266,3 +266,15 @@ def test_pipeline_configs_round_trip_through_json_and_name_bad_fields(tmp_path: 
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"update": {"iterations": 5}}))
     assert Settings(pipeline_config=path).pipeline.update.iterations == 5
+
+
+def test_gpu_job_kinds_go_to_the_gpu_queue() -> None:
+    from service.jobs.celery_app import CeleryDispatcher
+
+    settings = Settings(executor="celery", gpu_job_kinds=("build",), queue="cpu-q", gpu_queue="gpu-q")
+    dispatcher = CeleryDispatcher(settings, make_sessionmaker(make_engine("sqlite://")))
+    assert dispatcher.queue_for("build") == "gpu-q" and dispatcher.queue_for("batch") == "cpu-q"
+    app = dispatcher.app
+    assert app.conf.task_acks_late and app.conf.task_reject_on_worker_lost
+    assert app.conf.worker_prefetch_multiplier == 1
+    assert app.conf.broker_transport_options["visibility_timeout"] >= 3600
