@@ -103,7 +103,8 @@ class _Reporter:
 
 def run_claim(settings: Settings, claim: Claim) -> None:
     """Run one claimed attempt to its end: succeeded (maybe with a new version), failed or cancelled."""
-    factory = make_sessionmaker(make_engine(settings.resolved_database_url))
+    engine = make_engine(settings.resolved_database_url)
+    factory = make_sessionmaker(engine)
     storage = settings.storage()
     reporter = _Reporter(factory, claim, settings.heartbeat_s)
     scratch = Path(settings.scratch_dir)
@@ -142,6 +143,7 @@ def run_claim(settings: Settings, claim: Claim) -> None:
     finally:
         reporter.close()
         shutil.rmtree(work, ignore_errors=True)
+        engine.dispose()  # a Celery worker process runs many jobs
 
 
 def _load(factory: sessionmaker[Session], claim: Claim) -> tuple[Job, Site, Batch]:
