@@ -125,7 +125,11 @@ def test_two_workers_keep_per_site_order_and_finish_a_killed_workers_job(
     while victim is None and time.monotonic() < deadline:
         for job_id in [j for ids in batches.values() for j in ids]:
             job = client.get(f"/v1/jobs/{job_id}").json()
-            if job["state"] == "running" and f"job={job_id}" in workers[0].log and job["progress"] > 0.05:
+            log = workers[0].log
+            started = (
+                f"event=job_started job={job_id}" in log and f"event=job_succeeded job={job_id}" not in log
+            )
+            if job["state"] == "running" and started and job["progress"] > 0.05:
                 victim = job_id
                 break
         time.sleep(0.2)
@@ -141,5 +145,5 @@ def test_two_workers_keep_per_site_order_and_finish_a_killed_workers_job(
         # Jobs committed in submission order, each on top of the version before it; none twice.
         assert [v["job"] for v in versions[1:]] == ids
     killed = client.get(f"/v1/jobs/{victim}").json()
-    assert killed["attempts"] == 2 and f"job={victim}" in workers[1].log
+    assert killed["attempts"] == 2 and f"event=job_started job={victim} attempt=2" in workers[1].log
     assert "event=job_requeued" in workers[1].log
