@@ -60,6 +60,6 @@ def sign(secret: str, subject: str, expires: int) -> str:
 
 def verify(secret: str, subject: str, token: str, now: float) -> bool:
     expires, _, _ = token.partition(".")
-    if not expires.isdigit() or int(expires) < now:
+    if not (expires.isascii() and expires.isdigit()) or int(expires) < now:
         return False
     return hmac.compare_digest(sign(secret, subject, int(expires)).encode(), token.encode())

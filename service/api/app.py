@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from typing import Any
 
 from fastapi import APIRouter, FastAPI
 
@@ -13,6 +14,7 @@ from service.api import errors
 from service.api.deps import AppState
 from service.api.limits import BodyLimit
 from service.api.routes import batches, health, jobs, keys, sites, versions
+from service.api.schemas import PROBLEM_RESPONSES, Problem
 from service.config import Settings
 from service.db.session import make_engine, make_sessionmaker
 from service.jobs.executor import LocalExecutor
@@ -62,8 +64,25 @@ def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastA
     errors.install(app)
     app.middleware("http")(metrics.middleware)
     app.add_middleware(BodyLimit, max_bytes=settings.max_upload_bytes)
-    v1 = APIRouter(prefix="/v1")
+    v1 = APIRouter(prefix="/v1", responses=PROBLEM_RESPONSES)
     for module in (sites, versions, batches, jobs, keys, health):
         v1.include_router(module.router)
     app.include_router(v1)
+    _problem_schema_in_openapi(app)
     return app
+
+
+def _problem_schema_in_openapi(app: FastAPI) -> None:
+    """The error responses refer to components.schemas.Problem; put it there."""
+    build = app.openapi
+
+    def openapi() -> dict[str, Any]:
+        if app.openapi_schema is None:
+            schema = build()
+            schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = (
+                Problem.model_json_schema()
+            )
+            app.openapi_schema = schema
+        return app.openapi_schema
+
+    app.openapi = openapi  # type: ignore[method-assign]

@@ -82,3 +82,31 @@ class JobPublic(BaseModel):
 class Health(BaseModel):
     status: str
     checks: dict[str, str] = {}
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details (media type application/problem+json)."""
+
+    type: str = Field(description="Stable identifier of the kind of error: urn:scar3d:problem:<name>.")
+    title: str
+    status: int
+    detail: str = Field(description="What went wrong and what to do about it.")
+    instance: str | None = None
+    file: str | None = Field(default=None, description="The uploaded file or form field at fault.")
+    errors: list[dict[str, Any]] | None = Field(
+        default=None, description="Field errors of a validation-error."
+    )
+
+
+PROBLEM_REF = "#/components/schemas/Problem"
+PROBLEM_STATUSES = {400: "Bad request", 401: "No or invalid API key", 403: "The key may not do this",
+                    404: "Not found", 409: "Conflicts with the current state", 413: "Too large",
+                    415: "Unsupported media type", 422: "Invalid request", 500: "Internal error",
+                    503: "Unavailable"}  # fmt: skip
+PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {
+    status: {
+        "description": text,
+        "content": {"application/problem+json": {"schema": {"$ref": PROBLEM_REF}}},
+    }
+    for status, text in PROBLEM_STATUSES.items()
+}

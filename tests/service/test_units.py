@@ -278,3 +278,15 @@ def test_gpu_job_kinds_go_to_the_gpu_queue() -> None:
     assert app.conf.task_acks_late and app.conf.task_reject_on_worker_lost
     assert app.conf.worker_prefetch_multiplier == 1
     assert app.conf.broker_transport_options["visibility_timeout"] >= 3600
+
+
+def test_signed_links_expire_and_refuse_forgeries() -> None:
+    from service.security import sign, verify
+
+    token = sign("secret", "job-1", 2_000_000_000)
+    assert verify("secret", "job-1", token, now=1_000_000_000)
+    assert not verify("secret", "job-1", token, now=2_000_000_001)  # expired
+    assert not verify("secret", "job-2", token, now=1_000_000_000)  # another job
+    assert not verify("other", "job-1", token, now=1_000_000_000)  # another server
+    for bad in ("", "x", "³.abc", "2000000000.", token[:-1] + "0"):  # found by fuzzing: '³'.isdigit()
+        assert not verify("secret", "job-1", bad, now=1_000_000_000)

@@ -31,7 +31,7 @@ def _version(db: SessionDep, site: Site, ref: str) -> SceneVersion:
                 404, "no-version", f"site {site.name!r} has no version yet; upload a baseline first"
             )
         return version
-    if not ref.isdigit():
+    if not (ref.isascii() and ref.isdigit()):
         raise ApiError(422, "validation-error", f"{ref!r} is not a version number or 'latest'")
     version = crud.get_version(db, site.id, int(ref))
     if version is None:
