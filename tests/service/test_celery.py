@@ -83,20 +83,20 @@ def cluster(tmp_path: Path) -> Iterator[tuple[Server, list[Worker]]]:
     }
     (tmp_path / "api").mkdir()
     api = Server(tmp_path / "api", url, extra_env=env)
-    api.start()  # migrates the new database
-    config = tmp_path / "pipeline.json"
-    config.write_text(json.dumps(SMALL_PIPELINE))
-    worker_env = {
-        **env,
-        "SCAR3D_DATABASE_URL": url,
-        "SCAR3D_ADMIN_KEY": ADMIN_KEY,
-        "SCAR3D_PIPELINE_CONFIG": str(config),
-    }
-    workers = [Worker(tmp_path, worker_env, f"worker{i}") for i in range(2)]
-    yield api, workers
-    for worker in workers:
-        worker.stop()
-    api.stop()
+    workers: list[Worker] = []
+    try:
+        api.start()  # migrates the new database
+        config = tmp_path / "pipeline.json"
+        config.write_text(json.dumps(SMALL_PIPELINE))
+        worker_env = {**env, "SCAR3D_DATABASE_URL": url, "SCAR3D_ADMIN_KEY": ADMIN_KEY,
+                      "SCAR3D_PIPELINE_CONFIG": str(config)}  # fmt: skip
+        for i in range(2):
+            workers.append(Worker(tmp_path, worker_env, f"worker{i}"))
+        yield api, workers
+    finally:
+        for worker in workers:
+            worker.stop()
+        api.stop()
     next(database, None)
 
 

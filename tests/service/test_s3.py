@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import signal
 import subprocess
 import sys
 import time
@@ -33,26 +34,28 @@ def s3(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
     log = tmp_path_factory.mktemp("moto") / "moto.log"
     process = subprocess.Popen([sys.executable, "-m", "moto.server", "-p", str(port)], stdout=open(log, "wb"),  # noqa: SIM115
                                stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 60
-    while True:
-        try:
-            httpx.get(url, timeout=1)
-            break
-        except httpx.HTTPError:
-            assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-2000:]
-            time.sleep(0.2)
-    options = {
-        "key": "test",
-        "secret": "test",
-        "client_kwargs": {"endpoint_url": url, "region_name": "eu-west-1"},
-    }
-    import s3fs
+    try:
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                httpx.get(url, timeout=1)
+                break
+            except httpx.HTTPError:
+                assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-2000:]
+                time.sleep(0.2)
+        options = {
+            "key": "test",
+            "secret": "test",
+            "client_kwargs": {"endpoint_url": url, "region_name": "eu-west-1"},
+        }
+        import s3fs
 
-    s3fs.S3FileSystem(**options).mkdir(BUCKET)
-    yield options
-    process.terminate()
-    process.wait(timeout=10)
+        s3fs.S3FileSystem(**options).mkdir(BUCKET)
+        yield options
+    finally:
+        os.killpg(process.pid, signal.SIGTERM)  # the server and any child it started
+        process.wait(timeout=10)
 
 
 def test_the_store_round_trips_folders_and_streams_large_files(s3: dict[str, object], tmp_path: Path) -> None:
