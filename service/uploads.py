@@ -4,6 +4,7 @@ transaction adds the batch and its job. Nothing is stored for a refused upload."
 from __future__ import annotations
 
 import json
+import math
 import tempfile
 import uuid
 from pathlib import Path
@@ -20,6 +21,8 @@ from service.db.models import BatchImage, Job, Site
 from service.images import CheckedImage, UploadError, check_image, content_hash
 from service.storage import Storage
 
+MAX_CAMERA_SIDE = 100_000
+"""Largest image side a given camera may claim (pixels)."""
 COLMAP_FILES = {
     f"{stem}.{ext}" for stem in ("cameras", "images", "points3D", "rigs", "frames") for ext in ("bin", "txt")
 }
@@ -56,7 +59,7 @@ async def read_json(upload: UploadFile | None, field: str) -> Any:
         raise ApiError(422, "invalid-json", f"field {field!r}: not valid JSON ({exc})", file=field) from exc
 
 
-def check_cameras(raw: Any, field: str, names: set[str]) -> None:
+def check_camera_entries(raw: Any, field: str, names: set[str]) -> None:
     """A cameras.json (list or {name: entry}) whose entries parse as cameras; names are file stems."""
     from scar3d_core.errors import Scar3dError
     from scar3d_core.scene.camera import Camera
@@ -75,9 +78,16 @@ def check_cameras(raw: Any, field: str, names: set[str]) -> None:
                 422, "invalid-cameras", f"field {field!r}: camera {name!r} names no uploaded image"
             )
         try:
-            Camera.from_dict(entry, str(name))
-        except (Scar3dError, ValueError, TypeError, RuntimeError) as exc:
+            camera = Camera.from_dict(entry, str(name))
+        except (Scar3dError, ValueError, TypeError, RuntimeError, OverflowError) as exc:
             raise ApiError(422, "invalid-cameras", f"field {field!r}: {exc}") from exc
+        numbers = [camera.fx, camera.fy, camera.cx, camera.cy]
+        if not (0 < camera.width <= MAX_CAMERA_SIDE and 0 < camera.height <= MAX_CAMERA_SIDE):
+            raise ApiError(422, "invalid-cameras", f"field {field!r}: camera {name!r}: image size "
+                           f"{camera.width}x{camera.height} is not a photo's size")  # fmt: skip
+        if not (all(math.isfinite(v) for v in numbers) and bool(camera.cam_from_world.isfinite().all())):
+            raise ApiError(422, "invalid-cameras", f"field {field!r}: camera {name!r}: intrinsics and pose "
+                           "must be finite numbers")  # fmt: skip
 
 
 def store_batch(

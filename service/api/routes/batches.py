@@ -16,7 +16,7 @@ from service.api.schemas import JobPublic
 from service.db import crud
 from service.uploads import (
     COLMAP_FILES,
-    check_cameras,
+    check_camera_entries,
     check_colmap,
     check_ply,
     read_images,
@@ -164,7 +164,7 @@ async def upload_batch(
     options: dict[str, object] = {}
     for field, upload in (("intrinsics", intrinsics), ("priors", priors)):
         raw = await read_json(upload, field)
-        check_cameras(raw, field, stems)
+        check_camera_entries(raw, field, stems)
         if raw is not None:
             options[field] = raw
     job, created = store_batch(db, state.storage, site, "post", "batch", checked, options, idempotency_key,
