@@ -87,7 +87,8 @@ def list_jobs(
     return [job_public(db, j) for j in crud.list_jobs(db, site.id, state, limit)]
 
 
-def _result_doc(state: StateDep, job: Job) -> dict[str, Any]:
+def _require_result(job: Job) -> str:
+    """The storage key of a succeeded job's change result (409/404 otherwise)."""
     if job.state != "succeeded":
         detail = f"job {job.public_id} is {job.state}"
         detail += f" ({job.error})" if job.error else "; poll it until it has succeeded"
@@ -96,7 +97,11 @@ def _result_doc(state: StateDep, job: Job) -> dict[str, Any]:
         )
     if not job.result_location:
         raise ApiError(404, "job-has-no-result", f"a {job.kind} job has no change result; see its version")
-    return json.loads(state.storage.read_bytes(f"{job.result_location}/result.json"))  # type: ignore[no-any-return]
+    return job.result_location
+
+
+def _result_doc(state: StateDep, job: Job) -> dict[str, Any]:
+    return json.loads(state.storage.read_bytes(f"{_require_result(job)}/result.json"))  # type: ignore[no-any-return]
 
 
 @router.get("/jobs/{job_id}/result")
@@ -149,8 +154,7 @@ def recording(
             )
     else:
         job = readable_job(job_id, db, get_principal(request, state, db))
-    _result_doc(state, job)  # 409 while the job has not succeeded
-    key = f"{job.result_location}/recording.rrd"
+    key = f"{_require_result(job)}/recording.rrd"
     if not state.storage.exists(key):
         raise ApiError(404, "no-recording", f"job {job.public_id} has no recording (recordings were off)")
     local = state.storage.local_path(key)
@@ -165,14 +169,11 @@ def recording(
             responses={200: {"content": {"image/png": {}}}})  # fmt: skip
 def view_image(job: ReadJob, state: StateDep, name: str, kind: MaskKind) -> Response:
     """A view's change, addition or removal mask (PNG 0/255), or the photo it was computed on."""
-    doc = _result_doc(state, job)
-    if not VIEW_NAME.match(name):
-        raise ApiError(404, "view-not-found", f"job {job.public_id} has no view {name!r}")
-    wanted = f"views/{name}/{kind}.png"
-    if not any(wanted in (v.get("masks") or {}).values() for v in doc.get("views", [])):
+    location = _require_result(job)
+    key = f"{location}/views/{name}/{kind}.png"
+    if not VIEW_NAME.match(name) or name in (".", "..") or not state.storage.exists(key):
         raise ApiError(404, "view-not-found", f"job {job.public_id} has no {kind} image for view {name!r}; "
                        "GET .../result lists the views")  # fmt: skip
-    key = f"{job.result_location}/{wanted}"
     local = state.storage.local_path(key)
     if local is not None:
         return FileResponse(local, media_type="image/png")
