@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed-stamp
 PACKAGES := scar3d_core service
 PYTEST_ARGS ?=
 
-.PHONY: venv test lint typecheck pytest demo bench clean
+.PHONY: venv browser test lint typecheck pytest demo bench clean
 
 venv: $(STAMP)
 
@@ -24,8 +24,16 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(BIN)/mypy $(PACKAGES)
 
-pytest: $(STAMP)
-	$(BIN)/pytest $(PYTEST_ARGS)
+# The dashboard's browser test (tests/service/test_dashboard.py) needs Chromium; as root on Debian
+# it is installed from Debian's packages (chromium), elsewhere install it and set CHROMIUM.
+CHROMIUM ?= /usr/bin/chromium
+browser:
+	@test -x $(CHROMIUM) || { [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null && \
+		{ apt-get install -y -q chromium >/dev/null 2>&1 || { apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; }; }; } || \
+		{ echo "the browser test needs Chromium at $(CHROMIUM): install Debian's chromium or set CHROMIUM=/path"; exit 1; }
+
+pytest: $(STAMP) browser
+	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) $(BIN)/pytest $(PYTEST_ARGS)
 
 test: lint typecheck pytest
 
