@@ -26,10 +26,8 @@ import numpy as np
 from PIL import Image
 
 from service.client import Client, WaitPolicy
+from service.images import ADDITION_RGB, REMOVAL_RGB, overlay
 
-ADDITION_RGB = (40, 200, 60)
-REMOVAL_RGB = (230, 40, 40)
-OVERLAY_ALPHA = 0.55
 READY_TIMEOUT_S = 180.0
 
 
@@ -115,14 +113,6 @@ class ServerProcess:
                 self.process.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 self.kill()
-
-
-def _overlay(photo: np.ndarray, addition: np.ndarray, removal: np.ndarray) -> Image.Image:
-    out = photo.astype(np.float32)
-    for mask, rgb in ((addition, ADDITION_RGB), (removal, REMOVAL_RGB)):
-        on = mask > 127
-        out[on] = (1 - OVERLAY_ALPHA) * out[on] + OVERLAY_ALPHA * np.array(rgb, dtype=np.float32)
-    return Image.fromarray(out.clip(0, 255).astype(np.uint8))
 
 
 def run_demo(out: Path, config: DemoConfig, say=print) -> Path:  # type: ignore[no-untyped-def]
@@ -237,10 +227,10 @@ def _report(out: Path, scene: Any, site: str, build: dict[str, Any], batch: dict
         folder = out / "masks" / Path(view["masks"]["change"]).parent.name
         photo = np.array(Image.open(folder / "photo.png").convert("RGB"))
         addition, removal = (np.array(Image.open(folder / f"{k}.png")) for k in ("addition", "removal"))
-        ours = _overlay(photo, addition, removal)
+        ours = overlay(photo, addition, removal)
         stem = Path(view["name"]).stem
         truth_add, truth_rem = scene.masks(stem)
-        truth = _overlay(photo, truth_add.numpy() * 255, truth_rem.numpy() * 255)
+        truth = overlay(photo, truth_add.numpy() * 255, truth_rem.numpy() * 255)
         ours.save(figures / f"{stem}_detected.png")
         truth.save(figures / f"{stem}_truth.png")
         Image.fromarray(photo).save(figures / f"{stem}_photo.png")

@@ -1,4 +1,5 @@
-"""Uploaded images: decoded and checked before anything is stored or queued."""
+"""Images: uploads decoded and checked before anything is stored or queued; change masks drawn over
+photos for people to look at (the demo report, the dashboard)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,20 @@ import warnings
 from dataclasses import dataclass
 from pathlib import PurePosixPath, PureWindowsPath
 
+import numpy as np
 from PIL import Image
 
 ACCEPTED_FORMATS = {"JPEG": ".jpg", "PNG": ".png", "WEBP": ".webp"}
 SAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
 MAX_NAME = 100
+ADDITION_RGB = (40, 200, 60)
+"""Tint of the pixels detection labelled as added (green)."""
+REMOVAL_RGB = (230, 40, 40)
+"""Tint of the pixels detection labelled as removed (red)."""
+OVERLAY_ALPHA = 0.55
+"""Weight of the tint over the photo in a masked pixel."""
+MASK_ON = 127
+"""A mask pixel (PNG 0/255) above this counts as set."""
 
 
 class UploadError(ValueError):
@@ -88,3 +98,18 @@ def check_image(client_name: str, data: bytes, max_pixels: int, taken: set[str],
 def content_hash(parts: list[str]) -> str:
     """One hash over the hashes (and metadata) of an upload, for idempotency checks."""
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+def overlay(
+    photo: np.ndarray,  # [H, W, 3] uint8
+    addition: np.ndarray,  # [H, W] 0/255
+    removal: np.ndarray,  # [H, W] 0/255
+    alpha: float = OVERLAY_ALPHA,
+) -> Image.Image:
+    """The photo with the addition pixels tinted ADDITION_RGB and the removal pixels REMOVAL_RGB."""
+    assert photo.shape[:2] == addition.shape[:2] == removal.shape[:2], (photo.shape, addition.shape)
+    out = photo[..., :3].astype(np.float32)
+    for mask, rgb in ((addition, ADDITION_RGB), (removal, REMOVAL_RGB)):
+        on = mask > MASK_ON
+        out[on] = (1 - alpha) * out[on] + alpha * np.array(rgb, dtype=np.float32)
+    return Image.fromarray(out.clip(0, 255).astype(np.uint8))

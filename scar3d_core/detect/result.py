@@ -1,7 +1,8 @@
 """The change result bundle of one batch (DESIGN.md): result.json and views/<name>/*.png.
 
 Beyond DESIGN.md's list, each registered view also holds `photo.png` (the photo as detection saw
-it) and `gaussians.npz` holds, per removal object, the indices into the base version's
+it) and `render.png` (the base version rendered from the view's registered camera, what the photo
+was compared with), and `gaussians.npz` holds, per removal object, the indices into the base version's
 `scene.ply` of the Gaussians to delete (`object_<id>`): what `scar3d update` needs, so a result
 folder is enough to update the scene.
 """
@@ -40,7 +41,9 @@ def write_result(
 ) -> Path:
     """Write the result folder atomically (a temporary sibling renamed into place).
 
-    `photos`: name -> [H, W, 3] of the registered views, saved as views/<name>/photo.png."""
+    Per detected view: views/<name>/{change,addition,removal}.png (0/255) and render.png (the
+    baseline render [H, W, 3]); `photos`: name -> [H, W, 3] of the registered views, saved as
+    views/<name>/photo.png. Returns the folder."""
     out = Path(out)
     with atomic_folder(out) as tmp:
         by_name = {v.name: v for v in detection.views}
@@ -59,6 +62,8 @@ def write_result(
                 ):
                     save_image(folder / f"{kind}.png", mask.float())
                     files[kind] = f"views/{folder.name}/{kind}.png"
+                save_image(folder / "render.png", view.render)
+                files["render"] = f"views/{folder.name}/render.png"
                 if photos is not None and reg.name in photos:
                     save_image(folder / "photo.png", photos[reg.name])
                     files["photo"] = f"views/{folder.name}/photo.png"

@@ -273,13 +273,13 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         assert len(result["views"]) == 4
         for view in result["views"]:
             assert view["status"] == "registered" and len(view["camera"]["cam_from_world"]) == 4
-            assert set(view["masks"]) == {"change", "addition", "removal", "photo"}
+            assert set(view["masks"]) == {"change", "addition", "removal", "photo", "render"}
         for obj in result["objects"]:
             assert obj["label"] in ("addition", "removal") and len(obj["box_min"]) == 3
         written = client.download_masks(job_id, tmp_path / "masks")
-        assert len(written) == 16
+        assert len(written) == 20  # 4 views x (3 masks, photo, baseline render)
         for path in written:
-            if path.stem != "photo":
+            if path.stem not in ("photo", "render"):
                 mask = np.array(Image.open(path))
                 assert mask.shape == (240, 320) and set(np.unique(mask)) <= {0, 255}
         name = result["views"][0]["masks"]["change"].split("/")[-2]

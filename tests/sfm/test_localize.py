@@ -178,10 +178,10 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     assert doc["format"] == "scar3d-change-result" and len(doc["views"]) == 4
     for view in doc["views"]:
         assert view["status"] == "registered"
-        assert set(view["masks"]) == {"change", "addition", "removal", "photo"}
+        assert set(view["masks"]) == {"change", "addition", "removal", "photo", "render"}
         for kind, rel in view["masks"].items():
             image = np.array(Image.open(out / rel))
-            if kind == "photo":
+            if kind in ("photo", "render"):
                 assert image.shape == (240, 320, 3)
             else:
                 assert image.shape == (240, 320) and set(np.unique(image)) <= {0, 255}

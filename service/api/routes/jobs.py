@@ -26,7 +26,7 @@ from service.security import sign, verify
 router = APIRouter(tags=["jobs"])
 
 VIEW_NAME = re.compile(r"^[A-Za-z0-9._-]{1,200}$")
-MaskKind = Literal["change", "addition", "removal", "photo"]
+MaskKind = Literal["change", "addition", "removal", "photo", "render"]
 
 
 def _polling_headers(state: StateDep, job: Job, response: Response) -> None:
@@ -168,7 +168,8 @@ def recording(
 @router.get("/jobs/{job_id}/views/{name}/{kind}.png", response_class=Response,
             responses={200: {"content": {"image/png": {}}}})  # fmt: skip
 def view_image(job: ReadJob, state: StateDep, name: str, kind: MaskKind) -> Response:
-    """A view's change, addition or removal mask (PNG 0/255), or the photo it was computed on."""
+    """A view's change, addition or removal mask (PNG 0/255), the photo it was computed on, or the
+    baseline render it was compared with."""
     location = _require_result(job)
     key = f"{location}/views/{name}/{kind}.png"
     if not VIEW_NAME.match(name) or name in (".", "..") or not state.storage.exists(key):
