@@ -13,6 +13,8 @@ from typing import IO, Any
 import fsspec
 from fsspec.implementations.local import LocalFileSystem
 
+from service.faults import failpoint
+
 CHUNK = 1024 * 1024
 STREAM_BLOCK = 5 * 1024 * 1024
 """Buffer of remote reads and writes (S3's smallest multipart part): large files are streamed
@@ -21,6 +23,12 @@ through it, never held in memory whole (fsspec's S3 default is 50 MiB)."""
 
 class StorageError(RuntimeError):
     """The artifact store could not be read or written."""
+
+
+def key_kind(key: str) -> str:
+    """What a key holds: 'versions', 'batches' (under sites/<id>/), 'jobs', ... (its first folder)."""
+    parts = key.strip("/").split("/")
+    return parts[2] if parts[0] == "sites" and len(parts) > 2 else parts[0]
 
 
 class Storage:
@@ -51,11 +59,13 @@ class Storage:
         return bool(self.fs.exists(self.path(key)))
 
     def put_bytes(self, key: str, data: bytes) -> None:
+        failpoint(f"storage.put.{key_kind(key)}")
         self._parent(key)
         with self.fs.open(self.path(key), "wb") as fh:
             fh.write(data)
 
     def put_file(self, local: str | Path, key: str) -> None:
+        failpoint(f"storage.put.{key_kind(key)}")
         self._parent(key)
         if self.is_local:
             self.fs.put_file(str(local), self.path(key))

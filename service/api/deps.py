@@ -49,7 +49,8 @@ def get_db(state: StateDep) -> Iterator[Session]:
             raise
 
 
-SessionDep = Annotated[Session, Depends(get_db)]
+SessionDep = Annotated[Session, Depends(get_db, scope="function")]
+"""Committed before the response is sent, so a failed commit is an error answer, not a lost one."""
 
 
 def _unauthorized(detail: str) -> ApiError:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
+from sqlalchemy.exc import DBAPIError
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
 
 from service.logs import log_event
 
@@ -28,7 +31,28 @@ _STATUS_TYPES = {
     422: "validation-error",
     429: "too-many-requests",
     503: "unavailable",
+    507: "storage-full",
 }
+
+DATABASE_RETRY_AFTER_S = 5
+"""Retry-After of the 503 answered while the database cannot be reached."""
+
+
+def _unavailable_errors() -> tuple[type[BaseException], ...]:
+    """DB-API errors that mean the database is unreachable or restarting (not a bad statement)."""
+    import sqlite3
+
+    found: list[type[BaseException]] = [sqlite3.OperationalError]
+    try:
+        import psycopg
+
+        found += [psycopg.OperationalError, psycopg.InterfaceError]
+    except ImportError:
+        pass
+    return tuple(found)
+
+
+_UNAVAILABLE = _unavailable_errors()
 
 
 class ApiError(Exception):
@@ -63,6 +87,8 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if isinstance(exc.__cause__, ClientDisconnect):  # FastAPI wraps it while reading a form
+            return await _disconnected(request, exc.__cause__)
         type_ = _STATUS_TYPES.get(exc.status_code, "http-error")
         return problem(exc.status_code, type_, str(exc.detail), None, request.url.path,
                        dict(exc.headers or {}))  # fmt: skip
@@ -73,6 +99,30 @@ def install(app: FastAPI) -> None:
         first = errors[0] if errors else {"loc": [], "msg": "invalid request"}
         detail = f"{'.'.join(map(str, first['loc']))}: {first['msg']}"
         return problem(422, "validation-error", detail, "Invalid request", request.url.path, errors=errors)
+
+    @app.exception_handler(DBAPIError)
+    async def _database(request: Request, exc: DBAPIError) -> JSONResponse:
+        if not (exc.connection_invalidated or isinstance(exc.orig, _UNAVAILABLE)):
+            return await _unexpected(request, exc)
+        log.warning(log_event("database_unavailable", path=request.url.path, error=type(exc.orig).__name__))
+        return problem(503, "database-unavailable", "the database cannot be reached right now; nothing was "
+                       "changed by this request: retry it later", "Service unavailable", request.url.path,
+                       {"Retry-After": str(DATABASE_RETRY_AFTER_S)})  # fmt: skip
+
+    @app.exception_handler(OSError)
+    async def _os_error(request: Request, exc: OSError) -> JSONResponse:
+        if exc.errno != errno.ENOSPC:
+            return await _unexpected(request, exc)
+        log.error(log_event("storage_full", path=request.url.path))
+        return problem(507, "storage-full", "the server's storage is full; nothing was stored for this "
+                       "request and earlier data is intact: retry after the operator has freed space",
+                       "Insufficient storage", request.url.path)  # fmt: skip
+
+    @app.exception_handler(ClientDisconnect)
+    async def _disconnected(request: Request, exc: ClientDisconnect) -> JSONResponse:
+        log.info(log_event("client_disconnected", path=request.url.path))
+        return problem(400, "client-disconnected", "the client went away before the request was complete",
+                       None, request.url.path)  # fmt: skip
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import shutil
 import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from multiprocessing.process import BaseProcess
+from pathlib import Path
 
 from sqlalchemy import select, update
 from sqlalchemy.orm import Session, sessionmaker
@@ -118,6 +120,7 @@ class LocalExecutor:
                     job.state, job.lease = "queued", None
                     job.stage = f"re-queued: worker exited with code {run.process.exitcode}"
                     log.warning(log_event("job_requeued", job=job.public_id, exitcode=run.process.exitcode))
+                    _clean_scratch(self.settings, job.public_id)
                 elif self.on_finished is not None and job.state in ("succeeded", "failed", "cancelled"):
                     self.on_finished(job)
 
@@ -142,3 +145,9 @@ class LocalExecutor:
                         .values(state="cancelled", stage="cancelled", lease=None, finished_at=utcnow())
                     )
                 log.info(log_event("job_terminated", job=run.claim.public_id, reason="cancel grace elapsed"))
+
+
+def _clean_scratch(settings: Settings, public_id: str) -> None:
+    """Delete the work folders a dead attempt of the job left behind (it could not clean up)."""
+    for folder in Path(settings.scratch_dir).glob(f"job_{public_id}_*"):
+        shutil.rmtree(folder, ignore_errors=True)

@@ -182,8 +182,25 @@ def commit_version(
             utcnow(),
             None,
         )
-        job.result_version, job.summary, job.stage_seconds = version.number, summary, stage_seconds
+        kept = {k: v for k, v in (job.summary or {}).items() if k in KEPT_SUMMARY}
+        job.result_version, job.stage_seconds = version.number, stage_seconds
+        job.summary = {**kept, **summary}
         job.result_location = result_location
+
+
+STORED_RESULT = "stored_result"
+"""Summary entry of a job whose change result an attempt stored completely: {key, base_version}."""
+KEPT_SUMMARY = ("retry_of",)
+"""Summary entries a job keeps when its attempt writes the final summary."""
+
+
+def note_result(factory: sessionmaker[Session], claim: Claim, stored: dict[str, Any]) -> None:
+    """Record that this attempt stored its change result, so a later attempt reuses it."""
+    with transaction(factory) as db:
+        job = db.get(Job, claim.job_id, with_for_update=True)
+        if job is None or job.lease != claim.lease or job.state != "running":
+            raise LeaseLost(f"job {claim.public_id}: this attempt no longer owns it")
+        job.summary = {**(job.summary or {}), STORED_RESULT: stored}
 
 
 def recover(factory: sessionmaker[Session], stale_after_s: float | None = None) -> list[str]:
@@ -211,3 +228,13 @@ def cancel(db: Session, job: Job) -> None:
     if job.state == "queued":
         job.state, job.stage, job.finished_at = "cancelled", "cancelled", utcnow()
     job.cancel_requested = True
+
+
+def retry(db: Session, job: Job) -> Job:
+    """A new job for a failed or cancelled job's batch (the old one stays, for its history)."""
+    from service.db.crud import add_job
+
+    again = add_job(db, job.site_id, job.kind, job.batch_id, job.webhook_url)
+    again.summary = {"retry_of": job.public_id}
+    job.summary = {**(job.summary or {}), "retried_as": again.public_id}
+    return again

@@ -20,7 +20,17 @@ from service.bundles import local_bundle
 from service.config import Settings
 from service.db.models import Batch, Job, SceneVersion, Site
 from service.db.session import make_engine, make_sessionmaker, transaction
-from service.jobs.queue import Claim, JobCancelled, LeaseLost, commit_version, finish, report
+from service.faults import failpoint
+from service.jobs.queue import (
+    STORED_RESULT,
+    Claim,
+    JobCancelled,
+    LeaseLost,
+    commit_version,
+    finish,
+    note_result,
+    report,
+)
 from service.logs import log_event
 from service.storage import Storage
 
@@ -61,6 +71,7 @@ class _Reporter:
         now = time.perf_counter()
         with self._lock:
             if major != self.last_major:
+                failpoint(f"stage.{major}")
                 if self.last_major:
                     self.seconds[self.last_major] = round(
                         self.seconds.get(self.last_major, 0.0) + now - self._stage_start, 3
@@ -172,6 +183,23 @@ def _fetch_images(
     return by_client
 
 
+def _store(storage: Storage, local: Path, key: str, what: str) -> None:
+    """Upload a folder under `key`; when the store fails, delete what was written and fail the job
+    with 'storage-error' (nothing half-written stays behind, no row points at it)."""
+    try:
+        storage.put_dir(local, key)
+    except OSError as exc:
+        try:
+            storage.delete(key)
+        except OSError:
+            log.warning(log_event("cleanup_failed", key=key))
+        raise JobFailed(
+            f"the artifact store failed while writing {what} ({exc}); nothing was committed: "
+            "retry the job (POST /v1/jobs/<id>/retry) once the store works",
+            "storage-error",
+        ) from exc
+
+
 def _version_key(site: Site, number: int, claim: Claim) -> str:
     return f"sites/{site.id}/versions/{number}-{claim.public_id}-a{claim.attempts}"
 
@@ -184,8 +212,9 @@ def _commit_bundle(settings: Settings, factory: sessionmaker[Session], storage: 
     reporter("commit: writing the bundle", 0.97)
     bundle = load_bundle(bundle_root)
     key = _version_key(site, number, claim)
-    storage.put_dir(bundle_root, key)  # completely written before the row exists
+    _store(storage, bundle_root, key, f"version {number}")  # completely written before the row exists
     reporter("commit: new version", 0.99)
+    failpoint("commit.version_row")
     version = SceneVersion(number=number, parent=parent, location=key, gaussians=len(bundle.model),
                            cameras=len(bundle.cameras), images=len(bundle.cameras),
                            info={"manifest": bundle.manifest.get("counts", {})})  # fmt: skip
@@ -277,45 +306,68 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
     by_client = _fetch_images(storage, batch, work / "photos")
     intrinsics, priors = _camera_options(batch.options, by_client)
     cfg = settings.pipeline
-    try:
-        regs, detection, result_dir = detect_batch(
-            bundle_dir,
-            work / "photos",
-            work / "result",
-            cfg.localize,
-            cfg.detect,
-            intrinsics,
-            priors,  # type: ignore[arg-type]
-            progress=lambda s, f: reporter(s, 0.05 + 0.55 * f),
-            recording=cfg.recording,
-            recording_id=claim.public_id,
-        )
-    except Scar3dError as exc:
-        kind = "registration-failed" if "could be registered" in str(exc) else "pipeline-error"
-        raise JobFailed(str(exc), kind) from exc
-    reporter("commit: writing the change result", 0.6)
-    result_key = f"jobs/{claim.public_id}/a{claim.attempts}/result"
-    storage.put_dir(result_dir, result_key)
-    summary: dict[str, Any] = {
-        "photos": len(regs),
-        "registered": sum(r.registered for r in regs),
-        "objects": len(detection.objects),
-        "additions": sum(o.label == "addition" for o in detection.objects),
-        "removals": sum(o.label == "removal" for o in detection.objects),
-        "base_version": base.number,
-        "seconds": {k: round(v, 3) for k, v in detection.seconds.items()},
-    }
-    if not detection.objects:
-        summary["note"] = (
-            f"no change found; version {base.number + 1} has the scene of {base.number} unchanged"
-        )
-    read_result(result_dir)  # fail here, not in the update, on an unreadable result
+    result_key = _stored_result(job, storage, base.number)
+    if result_key is not None:  # an earlier attempt stored it: do not register and detect again
+        reporter("prepare: reusing the change result of an earlier attempt", 0.05)
+        log.info(log_event("change_result_reused", job=claim.public_id, attempt=claim.attempts))
+        result_dir = storage.get_dir(result_key, work / "result")
+    else:
+        try:
+            _, _, result_dir = detect_batch(
+                bundle_dir,
+                work / "photos",
+                work / "result",
+                cfg.localize,
+                cfg.detect,
+                intrinsics,
+                priors,  # type: ignore[arg-type]
+                progress=lambda s, f: reporter(s, 0.05 + 0.55 * f),
+                recording=cfg.recording,
+                recording_id=claim.public_id,
+            )
+        except Scar3dError as exc:
+            kind = "registration-failed" if "could be registered" in str(exc) else "pipeline-error"
+            raise JobFailed(str(exc), kind) from exc
+        reporter("commit: writing the change result", 0.6)
+        result_key = f"jobs/{claim.public_id}/a{claim.attempts}/result"
+        _store(storage, result_dir, result_key, "the change result")
+        note_result(factory, claim, {"key": result_key, "base_version": base.number})
+    summary = _result_summary(read_result(result_dir).doc, base.number)
     reporter("update: removing and re-fitting the changed regions", 0.6)
     update, _ = update_bundle(bundle_dir, result_dir, work / "bundle", cfg.update,
                               progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f))  # fmt: skip
     summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
     _commit_bundle(settings, factory, storage, claim, site, work / "bundle", base.number + 1, base.number,
                    summary, reporter, result_key)  # fmt: skip
+
+
+def _stored_result(job: Job, storage: Storage, base_version: int) -> str | None:
+    """The key of the change result an earlier attempt of the job stored completely (on the same
+    base version), else None."""
+    stored = (job.summary or {}).get(STORED_RESULT)
+    if not isinstance(stored, dict) or stored.get("base_version") != base_version:
+        return None
+    key = str(stored.get("key", ""))
+    return key if key and storage.exists(f"{key}/result.json") else None
+
+
+def _result_summary(doc: dict[str, Any], base_version: int) -> dict[str, Any]:
+    """The job's summary from its change result's result.json."""
+    views, objects = doc.get("views", []), doc.get("objects", [])
+    summary: dict[str, Any] = {
+        "photos": len(views),
+        "registered": sum(v.get("status") == "registered" for v in views),
+        "objects": len(objects),
+        "additions": sum(o.get("label") == "addition" for o in objects),
+        "removals": sum(o.get("label") == "removal" for o in objects),
+        "base_version": base_version,
+        "seconds": doc.get("seconds", {}),
+    }
+    if not objects:
+        summary["note"] = (
+            f"no change found; version {base_version + 1} has the scene of {base_version} unchanged"
+        )
+    return summary
 
 
 def run_in_process(settings: Settings, claim: Claim) -> None:

@@ -20,7 +20,7 @@ from service.api.present import job_public
 from service.api.schemas import JobPublic
 from service.db import crud
 from service.db.models import Job
-from service.jobs.queue import cancel
+from service.jobs.queue import cancel, retry
 from service.security import sign, verify
 
 router = APIRouter(tags=["jobs"])
