@@ -10,7 +10,7 @@ from typing import Any
 from fastapi import APIRouter, FastAPI
 
 from scar3d_core import __version__
-from service.api import errors
+from service.api import dashboard, errors
 from service.api.deps import AppState
 from service.api.limits import BodyLimit
 from service.api.routes import batches, health, jobs, keys, sites, versions
@@ -68,6 +68,7 @@ def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastA
     for module in (sites, versions, batches, jobs, keys, health):
         v1.include_router(module.router)
     app.include_router(v1)
+    app.include_router(dashboard.router)
     _problem_schema_in_openapi(app)
     return app
 

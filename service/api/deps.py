@@ -58,11 +58,17 @@ def _unauthorized(detail: str) -> ApiError:
 
 
 def get_principal(request: Request, state: StateDep, db: SessionDep) -> Principal:
+    """Who sent the request's `Authorization: Bearer <key>` (401 without a valid key)."""
     header = request.headers.get("authorization", "")
     scheme, _, key = header.partition(" ")
     if scheme.lower() != "bearer" or not key.strip():
         raise _unauthorized("send an API key as 'Authorization: Bearer <key>'")
-    key = key.strip()
+    return principal_for_key(key.strip(), state, db)
+
+
+def principal_for_key(key: str, state: AppState, db: Session) -> Principal:
+    """Who holds `key`: the admin or a site key (401 when it is unknown or revoked); the API's header
+    and the dashboard's cookie are both checked here."""
     admin = state.settings.admin_key_value()
     if admin is not None and hmac.compare_digest(hash_key(key).encode(), hash_key(admin).encode()):
         return Principal(admin=True, scope="write")
