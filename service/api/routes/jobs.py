@@ -76,6 +76,21 @@ def cancel_job(job: WriteJob, db: SessionDep, state: StateDep, response: Respons
     return job_public(db, job)
 
 
+@router.post("/jobs/{job_id}/retry", status_code=202, response_model=JobPublic)
+def retry_job(job: WriteJob, db: SessionDep, state: StateDep, response: Response) -> JobPublic:
+    """Run a failed or cancelled job's upload again as a new job (its `Location`); the old job stays."""
+    if job.state not in ("failed", "cancelled"):
+        raise ApiError(409, "job-not-retryable", f"job {job.public_id} is {job.state}; only a failed or "
+                       "cancelled job can be retried")  # fmt: skip
+    if job.kind != "batch" and crud.latest_version(db, job.site_id) is not None:
+        raise ApiError(409, "baseline-exists", "the site has a baseline now; a baseline job cannot run again")
+    again = retry(db, job)
+    db.commit()
+    state.dispatch(again.public_id, again.kind)
+    response.headers["Location"] = f"/v1/jobs/{again.public_id}"
+    return job_public(db, again)
+
+
 @router.get("/sites/{site}/jobs", response_model=list[JobPublic])
 def list_jobs(
     site: ReadSite,
