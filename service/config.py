@@ -73,6 +73,13 @@ class Settings(BaseSettings):
     """Most photos in one baseline upload."""
     max_image_pixels: int = Field(default=50_000_000, gt=0)
     """Largest image (width x height) accepted; larger files are refused before decoding."""
+    max_bundle_entries: int = Field(default=20_000, ge=1)
+    """Most entries (files and folders) in an imported bundle.zip."""
+    max_bundle_bytes: int = Field(default=0, ge=0)
+    """Largest total unpacked size of an imported bundle.zip; 0: 4 x `max_upload_bytes`."""
+    max_bundle_ratio: float = Field(default=100.0, gt=1)
+    """Largest unpacked/packed size ratio of one bundle.zip entry over 1 MiB; a higher one is refused
+    as a zip bomb (deflate reaches about 1000 on zeros; real bundle files stay under 10)."""
     max_render_pixels: int = Field(default=4_000_000, gt=0)
     """Largest render the `/render` endpoint makes."""
     public_url: str = ""
