@@ -101,6 +101,14 @@ class Client:
             files += [("ply", ply)] + [("colmap", p) for p in colmap]
         return self._upload(f"/v1/sites/{site}/baseline", files, idempotency_key, webhook_url)
 
+    def import_bundle(self, site: str, path: str | Path, idempotency_key: str | None = None,
+                      webhook_url: str | None = None) -> dict[str, Any]:  # fmt: skip
+        """A version's bundle.zip (as `download(..., "bundle.zip", ...)` writes it) → an import job that
+        makes it version 1 of `site` (moving a site between servers, restoring a backup)."""
+        path = Path(path)
+        part = (path.name, path.read_bytes(), "application/zip")
+        return self._upload(f"/v1/sites/{site}/baseline", [("bundle", part)], idempotency_key, webhook_url)
+
     def upload_batch(self, site: str, images: Iterable[str | Path], intrinsics: dict[str, Any] | None = None,
                      priors: dict[str, Any] | None = None, idempotency_key: str | None = None,
                      webhook_url: str | None = None) -> dict[str, Any]:  # fmt: skip

@@ -248,6 +248,9 @@ def _run_import(
 
     _, site, batch = _load(factory, claim)
     reporter("prepare: fetching files", 0.0)
+    if "bundle" in batch.options.get("files", {}):
+        _import_bundle_zip(settings, factory, storage, claim, work, reporter, site, batch)
+        return
     images = work / "images"
     _fetch_images(storage, batch, images, client_names=True)
     colmap = work / "colmap"
@@ -264,6 +267,34 @@ def _run_import(
     _commit_bundle(
         settings, factory, storage, claim, site, work / "bundle", 1, None, {"imported": True}, reporter
     )
+
+
+def _import_bundle_zip(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim,
+                       work: Path, reporter: _Reporter, site: Site, batch: Batch) -> None:  # fmt: skip
+    """An uploaded bundle.zip (checked at upload) unpacked and checked again, committed as version 1
+    with its manifest naming this site."""
+    from service.api.errors import ApiError
+    from service.bundles import BundleZipLimits, check_bundle_folder, extract_bundle_zip
+
+    archive = work / "bundle.zip"
+    key = f"{batch.location}/{batch.options['files']['bundle']}"
+    with storage.open(key) as src, open(archive, "wb") as dst:
+        shutil.copyfileobj(src, dst)
+    reporter("import: unpacking the bundle", 0.2)
+    root = work / "bundle"
+    limits = BundleZipLimits.from_settings(settings)
+    try:
+        extract_bundle_zip(archive, root, limits)
+        archive.unlink()
+        found = check_bundle_folder(root, limits)
+    except ApiError as exc:
+        raise JobFailed(exc.detail, exc.type) from exc
+    manifest = dict(found.manifest)
+    origin = {"site": manifest.get("site"), "version": manifest.get("version")}
+    manifest.update(site=site.name, version=1, parent=None, imported_from=origin)
+    (root / "manifest.json").write_text(json.dumps(manifest, indent=1))
+    _commit_bundle(settings, factory, storage, claim, site, root, 1, None,
+                   {"imported": True, "bundle": origin}, reporter)  # fmt: skip
 
 
 def _camera_options(options: dict[str, Any], by_client: dict[str, Path]) -> tuple[dict[str, Any] | None, ...]:

@@ -1,19 +1,24 @@
-"""Uploads: a site's dense baseline photos (or a trained scene to import) and post-change batches.
-Both answer 202 with the `Location` of the job that processes them."""
+"""Uploads: a site's dense baseline photos (or a trained scene or a bundle.zip to import) and
+post-change batches. Both answer 202 with the `Location` of the job that processes them."""
 
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import PurePosixPath, PureWindowsPath
 from typing import Annotated
 
 from fastapi import APIRouter, File, Form, Header, Response, UploadFile
+from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
-from service.api.deps import SessionDep, StateDep, WriteSite
+from service.api.deps import AppState, SessionDep, StateDep, WriteSite
 from service.api.errors import ApiError
 from service.api.present import job_public
 from service.api.schemas import JobPublic
+from service.bundles import BUNDLE_ZIP, BundleZipLimits, check_bundle_zip
 from service.db import crud
+from service.db.models import Site
 from service.uploads import (
     COLMAP_FILES,
     check_camera_entries,
@@ -28,7 +33,7 @@ router = APIRouter(prefix="/sites/{site}", tags=["batches"])
 
 SAFE_BASENAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,199}$")
 IDEMPOTENCY_KEY = re.compile(r"^[\x21-\x7e]{1,200}$")
-WEBHOOK = re.compile(r"^https?://[^\s]{1,2000}$")
+WEBHOOK = re.compile(r"^https?://[^\s\x00-\x1f\x7f]{1,2000}$")
 
 ImagesField = Annotated[list[UploadFile], File(description="The photos (JPEG, PNG or WebP).")]
 IdempotencyHeader = Annotated[
@@ -65,7 +70,10 @@ async def upload_baseline(
     db: SessionDep,
     state: StateDep,
     response: Response,
-    images: ImagesField,
+    images: Annotated[
+        list[UploadFile] | None,
+        File(description="The photos (JPEG, PNG or WebP): dense photos to build from, or an import's."),
+    ] = None,
     ply: Annotated[
         UploadFile | None, File(description="A trained 3DGS (reference PLY layout): import it.")
     ] = None,
@@ -73,11 +81,18 @@ async def upload_baseline(
         list[UploadFile] | None,
         File(description="With 'ply': the COLMAP model (cameras/images/points3D .bin or .txt)."),
     ] = None,
+    bundle: Annotated[
+        UploadFile | None,
+        File(
+            description="A version's bundle.zip as GET .../versions/{ref}/bundle.zip gives it: import it "
+            "(instead of images, ply and colmap; moving a site between servers, restoring a backup)."
+        ),
+    ] = None,
     idempotency_key: IdempotencyHeader = None,
     webhook_url: WebhookField = None,
 ) -> JobPublic:
-    """Dense photos → a build job (SfM + training); or PLY + COLMAP model + photos → an import job.
-    Either makes version 1 of the site."""
+    """Dense photos → a build job (SfM + training); PLY + COLMAP model + photos, or one bundle.zip →
+    an import job. Each makes version 1 of the site."""
     _check_key(idempotency_key)
     _check_webhook(webhook_url)
     settings = state.settings
@@ -89,16 +104,28 @@ async def upload_baseline(
                 "baseline-exists",
                 f"site {site.name!r} has a baseline (or one is being built); post change batches to /batches",
             )
+    if bundle is not None:
+        if images or ply is not None or colmap:
+            raise ApiError(422, "conflicting-fields", "send either one 'bundle' zip or photos in 'images' "
+                           "(with 'ply' and 'colmap' for an import), not both", file="bundle")  # fmt: skip
+        return await _import_bundle(site, db, state, response, bundle, idempotency_key, webhook_url)
+    if not images:
+        raise ApiError(422, "no-images", "the upload has no files; send the photos in 'images' (a build), "
+                       "'images' + 'ply' + 'colmap' (an import of a trained scene) or one 'bundle' zip "
+                       "(an import of a downloaded version)")  # fmt: skip
     checked = await read_images(images, settings, settings.max_baseline_images, "a baseline")
     extra: dict[str, bytes] = {}
     options: dict[str, object] = {}
     if ply is not None:
-        bad = [i.client_name for i in checked if not SAFE_BASENAME.match(_basename(i.client_name))]
+        # The model names images by base name: keep only that of a path the client sent ('..\\x.png').
+        checked = [replace(i, client_name=_basename(i.client_name)) for i in checked]
+        names = [i.client_name for i in checked]
+        bad = [n for n in names if not SAFE_BASENAME.match(n)] or [n for n in names if names.count(n) > 1]
         if bad:
             raise ApiError(
                 422,
                 "invalid-file-name",
-                f"{bad[0]!r}: an imported scene's image names must be plain "
+                f"{bad[0]!r}: an imported scene's image names must be plain, distinct "
                 "file names (letters, digits, '.', '_', '-') matching its COLMAP model",
                 file=bad[0],
             )
@@ -120,7 +147,7 @@ async def upload_baseline(
             )
         ply_data = await ply.read()
         check_ply(ply_data)
-        check_colmap(model, {_basename(i.client_name) for i in checked})
+        check_colmap(model, {i.client_name for i in checked})
         extra = {"scene.ply": ply_data, **{f"colmap/{k}": v for k, v in model.items()}}
         options = {"files": {"colmap": sorted(model)}}
     elif colmap:
@@ -130,6 +157,25 @@ async def upload_baseline(
     job, created = store_batch(db, state.storage, site, "import" if ply is not None else "baseline",
                                "import" if ply is not None else "build", checked, options, idempotency_key,
                                webhook_url, extra)  # fmt: skip
+    if created:
+        state.dispatch(job.public_id, job.kind)
+    return _accepted(response, job_public(db, job), created)
+
+
+async def _import_bundle(site: Site, db: Session, state: AppState, response: Response, upload: UploadFile,
+                         idempotency_key: str | None, webhook_url: str | None) -> JobPublic:  # fmt: skip
+    """A bundle.zip checked whole (entries, sizes, the unpacked bundle) and stored as it came."""
+    data = await upload.read()
+    settings = state.settings
+    summary = await run_in_threadpool(
+        check_bundle_zip, data, BundleZipLimits.from_settings(settings), settings.scratch_dir
+    )
+    found = {"site": str(summary.manifest.get("site", ""))[:200], "version": summary.manifest.get("version"),
+             "files": summary.files, "bytes": summary.bytes, "cameras": summary.cameras,
+             "gaussians": summary.gaussians}  # fmt: skip
+    options = {"files": {"bundle": BUNDLE_ZIP}, "bundle": found}
+    job, created = store_batch(db, state.storage, site, "import", "import", [], options, idempotency_key,
+                               webhook_url, {BUNDLE_ZIP: data})  # fmt: skip
     if created:
         state.dispatch(job.public_id, job.kind)
     return _accepted(response, job_public(db, job), created)
