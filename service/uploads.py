@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tempfile
 import uuid
 from pathlib import Path
@@ -23,6 +24,8 @@ from service.storage import Storage
 
 MAX_CAMERA_SIDE = 100_000
 """Largest image side a given camera may claim (pixels)."""
+CONTROL_CHARACTERS = re.compile(r"[\x00-\x1f\x7f]")
+"""Refused in an uploaded file's name (a NUL cannot even be stored in a PostgreSQL text column)."""
 COLMAP_FILES = {
     f"{stem}.{ext}" for stem in ("cameras", "images", "points3D", "rigs", "frames") for ext in ("bin", "txt")
 }
@@ -41,6 +44,9 @@ async def read_images(
     taken: set[str] = set()
     checked = []
     for index, upload in enumerate(files):
+        if CONTROL_CHARACTERS.search(upload.filename or ""):
+            raise ApiError(422, "invalid-file-name", f"file #{index + 1} ({upload.filename!r}) has control "
+                           "characters in its name; rename it", file=f"#{index + 1}")  # fmt: skip
         data = await upload.read()
         try:
             checked.append(check_image(upload.filename or "", data, settings.max_image_pixels, taken, index))
