@@ -1,5 +1,5 @@
-"""Fixtures of the service tests: a small synthetic site, a database per backend (SQLite and the
-local PostgreSQL), and a real `scar3d serve` process that can be killed and restarted."""
+"""Fixtures of the service tests: a database per backend (SQLite and the local PostgreSQL) and a
+real `scar3d serve` process that can be killed and restarted (the synthetic site: tests/conftest.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import os
 import secrets
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
 from pathlib import Path
 
 import httpx
@@ -26,43 +25,6 @@ SMALL_PIPELINE = {
     },
     "update": {"iterations": 20},
 }
-
-
-@dataclass
-class SyntheticSite:
-    scene: object
-    bundle: object
-    pre_images: list[Path]
-    post_images: list[Path]
-
-
-@pytest.fixture(scope="session")
-def synthetic_site(tmp_path_factory: pytest.TempPathFactory) -> SyntheticSite:
-    """A small room (30 dense views, 4 post views with one inserted object) and its baseline bundle."""
-    from scar3d_core.pipeline import BaselineConfig, build_baseline
-    from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
-    from scar3d_core.synthetic.cameras import CameraConfig
-    from scar3d_core.train import TrainConfig
-
-    # SCAR3D_TEST_CACHE: a folder to keep the site in between runs (while working on these tests).
-    cache = os.environ.get("SCAR3D_TEST_CACHE")
-    root = Path(cache) / "service_site" if cache else tmp_path_factory.mktemp("service_site")
-    if (root / "bundle" / "manifest.json").is_file():
-        from scar3d_core.scene.bundle import load_bundle
-        from scar3d_core.synthetic import load_scene
-
-        scene = load_scene(root / "scene")
-        pre = sorted((scene.root / "pre" / "images").iterdir())
-        post = sorted((scene.root / "post" / "images").iterdir())
-        return SyntheticSite(scene, load_bundle(root / "bundle"), pre, post)
-    config = replace(ScenarioConfig(layout_seed=1, change="insert", objects=1),
-                     cameras=CameraConfig(pre_views=30, post_views=4, test_views=0))  # fmt: skip
-    scene = load_scene(generate_scenario(root / "scene", config))
-    train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
-    bundle, _ = build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
-    pre = sorted((scene.root / "pre" / "images").iterdir())
-    post = sorted((scene.root / "post" / "images").iterdir())
-    return SyntheticSite(scene, bundle, pre, post)
 
 
 def _postgres_database() -> Iterator[str]:

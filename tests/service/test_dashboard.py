@@ -21,7 +21,8 @@ from PIL import Image
 from service.api.dashboard import CONFIG
 from service.client import Client
 from service.images import ADDITION_RGB, MASK_ON, REMOVAL_RGB
-from tests.service.conftest import Server, SyntheticSite, admin, wait_job
+from tests.conftest import SyntheticSite
+from tests.service.conftest import Server, admin, wait_job
 from tests.service.test_http import _files, _import_files, _key
 
 pytestmark = pytest.mark.slow

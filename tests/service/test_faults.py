@@ -15,7 +15,8 @@ from urllib.parse import urlsplit, urlunsplit
 import httpx
 import pytest
 
-from tests.service.conftest import Server, SyntheticSite, _postgres_database, admin, wait_job
+from tests.conftest import SyntheticSite
+from tests.service.conftest import Server, _postgres_database, admin, wait_job
 from tests.service.test_http import _files, _import_files, _key, _problem
 
 pytestmark = pytest.mark.slow

@@ -18,7 +18,8 @@ import pytest
 from PIL import Image
 
 from service.client import ApiProblem, Client
-from tests.service.conftest import ADMIN_KEY, Server, SyntheticSite, admin, wait_job
+from tests.conftest import SyntheticSite
+from tests.service.conftest import ADMIN_KEY, Server, admin, wait_job
 
 pytestmark = pytest.mark.slow
 
@@ -274,6 +275,7 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         for view in result["views"]:
             assert view["status"] == "registered" and len(view["camera"]["cam_from_world"]) == 4
             assert set(view["masks"]) == {"change", "addition", "removal", "photo", "render"}
+        assert result["objects"], "the removed object was not found"
         for obj in result["objects"]:
             assert obj["label"] in ("addition", "removal") and len(obj["box_min"]) == 3
         written = client.download_masks(job_id, tmp_path / "masks")

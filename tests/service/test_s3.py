@@ -20,7 +20,8 @@ import pytest
 
 from service.demo import free_port
 from service.storage import Storage
-from tests.service.conftest import ADMIN_KEY, Server, SyntheticSite, wait_job
+from tests.conftest import SyntheticSite
+from tests.service.conftest import ADMIN_KEY, Server, wait_job
 from tests.service.test_http import _files, _import_files
 
 BUCKET = "scar3d-test"

@@ -31,7 +31,8 @@ from PIL import Image
 
 from service.client import Client
 from service.security import sign
-from tests.service.conftest import ADMIN_KEY, Server, SyntheticSite, admin, wait_job
+from tests.conftest import SyntheticSite
+from tests.service.conftest import ADMIN_KEY, Server, admin, wait_job
 from tests.service.test_http import _import_files, _problem
 
 pytestmark = pytest.mark.slow

@@ -2,7 +2,6 @@
 
 import json
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,8 +13,6 @@ from typer.testing import CliRunner
 
 from scar3d_core.cli import app
 from scar3d_core.pipeline import (
-    BaselineConfig,
-    build_baseline,
     cameras_into_bundle_frame,
     registration_errors,
 )
@@ -26,25 +23,16 @@ from scar3d_core.scene.random_scene import surface_scene
 from scar3d_core.sfm.index import FeatureIndex, load_or_build_index
 from scar3d_core.sfm.localize import LocalizeConfig, localize
 from scar3d_core.sfm.refine import se3_exp
-from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
-from scar3d_core.synthetic.cameras import CameraConfig
-from scar3d_core.train import TrainConfig
+from tests.conftest import SyntheticSite
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory: pytest.TempPathFactory):  # type: ignore[no-untyped-def]
-    root = tmp_path_factory.mktemp("site")
-    config = replace(
-        ScenarioConfig(layout_seed=1, change="insert", objects=1),
-        cameras=CameraConfig(pre_views=30, post_views=4, test_views=0),
-    )
-    scene = load_scene(generate_scenario(root / "scene", config))
-    train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
-    bundle, _ = build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
-    truth = cameras_into_bundle_frame(bundle, scene.cameras)
-    return scene, bundle, truth
+def site(synthetic_site: SyntheticSite):  # type: ignore[no-untyped-def]
+    """The session's synthetic site (tests/conftest.py) and its true cameras in the bundle's frame."""
+    scene, bundle = synthetic_site.scene, synthetic_site.bundle
+    return scene, bundle, cameras_into_bundle_frame(bundle, scene.cameras)  # type: ignore[attr-defined]
 
 
 def _post(scene) -> dict[str, Path]:  # type: ignore[no-untyped-def]

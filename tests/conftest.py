@@ -1,0 +1,44 @@
+"""Fixtures shared across test packages: one small synthetic site (generated room, dense photos, a
+post-change batch, a baseline bundle) built once per session."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import pytest
+
+
+@dataclass
+class SyntheticSite:
+    scene: object
+    bundle: object
+    pre_images: list[Path]
+    post_images: list[Path]
+
+
+@pytest.fixture(scope="session")
+def synthetic_site(tmp_path_factory: pytest.TempPathFactory) -> SyntheticSite:
+    """A small room: 30 dense views, 4 post views in which one object was removed, and its baseline
+    bundle (150 iterations: detection finds the removal in all 4 views; an inserted object on such
+    a short baseline is not found, docs/detection.md)."""
+    from scar3d_core.pipeline import BaselineConfig, build_baseline
+    from scar3d_core.scene.bundle import load_bundle
+    from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
+    from scar3d_core.synthetic.cameras import CameraConfig
+    from scar3d_core.train import TrainConfig
+
+    # SCAR3D_TEST_CACHE: a folder to keep the site in between runs (while working on these tests).
+    cache = os.environ.get("SCAR3D_TEST_CACHE")
+    root = Path(cache) / "synthetic_site" if cache else tmp_path_factory.mktemp("synthetic_site")
+    if not (root / "bundle" / "manifest.json").is_file():
+        config = replace(ScenarioConfig(layout_seed=1, change="remove", objects=1),
+                         cameras=CameraConfig(pre_views=30, post_views=4, test_views=0))  # fmt: skip
+        scene = load_scene(generate_scenario(root / "scene", config))
+        train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
+        build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
+    scene = load_scene(root / "scene")
+    pre = sorted((scene.root / "pre" / "images").iterdir())
+    post = sorted((scene.root / "post" / "images").iterdir())
+    return SyntheticSite(scene, load_bundle(root / "bundle"), pre, post)
