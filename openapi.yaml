@@ -106,6 +106,27 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/SitePublic'
+          links:
+            get_site_v1_sites__site__get:
+              operationId: get_site_v1_sites__site__get
+              parameters:
+                site: $response.body#/name
+            list_versions_v1_sites__site__versions_get:
+              operationId: list_versions_v1_sites__site__versions_get
+              parameters:
+                site: $response.body#/name
+            list_jobs_v1_sites__site__jobs_get:
+              operationId: list_jobs_v1_sites__site__jobs_get
+              parameters:
+                site: $response.body#/name
+            upload_baseline_v1_sites__site__baseline_post:
+              operationId: upload_baseline_v1_sites__site__baseline_post
+              parameters:
+                site: $response.body#/name
+            upload_batch_v1_sites__site__batches_post:
+              operationId: upload_batch_v1_sites__site__batches_post
+              parameters:
+                site: $response.body#/name
         '400':
           description: Bad request
           content:
@@ -791,10 +812,10 @@ paths:
       tags:
       - batches
       summary: Upload Baseline
-      description: 'Dense photos → a build job (SfM + training); or PLY + COLMAP model
-        + photos → an import job.
+      description: 'Dense photos → a build job (SfM + training); PLY + COLMAP model
+        + photos, or one bundle.zip →
 
-        Either makes version 1 of the site.'
+        an import job. Each makes version 1 of the site.'
       operationId: upload_baseline_v1_sites__site__baseline_post
       parameters:
       - name: site
@@ -814,7 +835,6 @@ paths:
           title: Idempotency-Key
         description: 'Same key + same content: the same job; new content: 422.'
       requestBody:
-        required: true
         content:
           multipart/form-data:
             schema:
@@ -826,6 +846,23 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobPublic'
+          links:
+            get_job_v1_jobs__job_id__get:
+              operationId: get_job_v1_jobs__job_id__get
+              parameters:
+                job_id: $response.body#/id
+            cancel_job_v1_jobs__job_id__cancel_post:
+              operationId: cancel_job_v1_jobs__job_id__cancel_post
+              parameters:
+                job_id: $response.body#/id
+            retry_job_v1_jobs__job_id__retry_post:
+              operationId: retry_job_v1_jobs__job_id__retry_post
+              parameters:
+                job_id: $response.body#/id
+            job_result_v1_jobs__job_id__result_get:
+              operationId: job_result_v1_jobs__job_id__result_get
+              parameters:
+                job_id: $response.body#/id
         '400':
           description: Bad request
           content:
@@ -924,6 +961,23 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobPublic'
+          links:
+            get_job_v1_jobs__job_id__get:
+              operationId: get_job_v1_jobs__job_id__get
+              parameters:
+                job_id: $response.body#/id
+            cancel_job_v1_jobs__job_id__cancel_post:
+              operationId: cancel_job_v1_jobs__job_id__cancel_post
+              parameters:
+                job_id: $response.body#/id
+            retry_job_v1_jobs__job_id__retry_post:
+              operationId: retry_job_v1_jobs__job_id__retry_post
+              parameters:
+                job_id: $response.body#/id
+            job_result_v1_jobs__job_id__result_get:
+              operationId: job_result_v1_jobs__job_id__result_get
+              parameters:
+                job_id: $response.body#/id
         '400':
           description: Bad request
           content:
@@ -1088,6 +1142,114 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/JobPublic'
+          links:
+            get_job_v1_jobs__job_id__get:
+              operationId: get_job_v1_jobs__job_id__get
+              parameters:
+                job_id: $response.body#/id
+            retry_job_v1_jobs__job_id__retry_post:
+              operationId: retry_job_v1_jobs__job_id__retry_post
+              parameters:
+                job_id: $response.body#/id
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/jobs/{job_id}/retry:
+    post:
+      tags:
+      - jobs
+      summary: Retry Job
+      description: Run a failed or cancelled job's upload again as a new job (its
+        `Location`); the old job stays.
+      operationId: retry_job_v1_jobs__job_id__retry_post
+      parameters:
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobPublic'
+          links:
+            get_job_v1_jobs__job_id__get:
+              operationId: get_job_v1_jobs__job_id__get
+              parameters:
+                job_id: $response.body#/id
+            cancel_job_v1_jobs__job_id__cancel_post:
+              operationId: cancel_job_v1_jobs__job_id__cancel_post
+              parameters:
+                job_id: $response.body#/id
+            retry_job_v1_jobs__job_id__retry_post:
+              operationId: retry_job_v1_jobs__job_id__retry_post
+              parameters:
+                job_id: $response.body#/id
+            job_result_v1_jobs__job_id__result_get:
+              operationId: job_result_v1_jobs__job_id__result_get
+              parameters:
+                job_id: $response.body#/id
         '400':
           description: Bad request
           content:
@@ -1436,8 +1598,10 @@ paths:
       tags:
       - jobs
       summary: View Image
-      description: A view's change, addition or removal mask (PNG 0/255), or the photo
-        it was computed on.
+      description: 'A view''s change, addition or removal mask (PNG 0/255), the photo
+        it was computed on, or the
+
+        baseline render it was compared with.'
       operationId: view_image_v1_jobs__job_id__views__name___kind__png_get
       parameters:
       - name: name
@@ -1455,6 +1619,7 @@ paths:
           - addition
           - removal
           - photo
+          - render
           type: string
           title: Kind
       - name: job_id
@@ -1624,6 +1789,11 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/KeyCreated'
+          links:
+            revoke_key_v1_keys__key_id__delete:
+              operationId: revoke_key_v1_keys__key_id__delete
+              parameters:
+                key_id: $response.body#/id
         '400':
           description: Bad request
           content:
@@ -1985,13 +2155,16 @@ components:
     Body_upload_baseline_v1_sites__site__baseline_post:
       properties:
         images:
-          items:
-            type: string
-            format: binary
-            contentMediaType: application/octet-stream
-          type: array
+          anyOf:
+          - items:
+              type: string
+              format: binary
+              contentMediaType: application/octet-stream
+            type: array
+          - type: 'null'
           title: Images
-          description: The photos (JPEG, PNG or WebP).
+          description: 'The photos (JPEG, PNG or WebP): dense photos to build from,
+            or an import''s.'
         ply:
           anyOf:
           - type: string
@@ -2011,6 +2184,16 @@ components:
           title: Colmap
           description: 'With ''ply'': the COLMAP model (cameras/images/points3D .bin
             or .txt).'
+        bundle:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Bundle
+          description: 'A version''s bundle.zip as GET .../versions/{ref}/bundle.zip
+            gives it: import it (instead of images, ply and colmap; moving a site
+            between servers, restoring a backup).'
         webhook_url:
           anyOf:
           - type: string
@@ -2019,8 +2202,6 @@ components:
           description: URL called (POST, JSON) once when the job ends; retried with
             back-off.
       type: object
-      required:
-      - images
       title: Body_upload_baseline_v1_sites__site__baseline_post
     Body_upload_batch_v1_sites__site__batches_post:
       properties:
@@ -2200,6 +2381,7 @@ components:
         name:
           type: string
           maxLength: 200
+          pattern: ^[^\x00]*$
           title: Name
           default: ''
       type: object
@@ -2289,6 +2471,7 @@ components:
         description:
           type: string
           maxLength: 2000
+          pattern: ^[^\x00]*$
           title: Description
           default: ''
       type: object

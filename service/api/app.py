@@ -73,8 +73,37 @@ def create_app(settings: Settings | None = None, run_jobs: bool = True) -> FastA
     return app
 
 
+SITE = "$response.body#/name"
+JOB = "$response.body#/id"
+LINKS: dict[tuple[str, str, str], dict[tuple[str, str], dict[str, str]]] = {
+    ("post", "/v1/sites", "201"): {
+        ("get", "/v1/sites/{site}"): {"site": SITE},
+        ("get", "/v1/sites/{site}/versions"): {"site": SITE},
+        ("get", "/v1/sites/{site}/jobs"): {"site": SITE},
+        ("post", "/v1/sites/{site}/baseline"): {"site": SITE},
+        ("post", "/v1/sites/{site}/batches"): {"site": SITE},
+    },
+    ("post", "/v1/keys", "201"): {("delete", "/v1/keys/{key_id}"): {"key_id": "$response.body#/id"}},
+    **{
+        ("post", upload, "202"): {
+            ("get", "/v1/jobs/{job_id}"): {"job_id": JOB},
+            ("post", "/v1/jobs/{job_id}/cancel"): {"job_id": JOB},
+            ("post", "/v1/jobs/{job_id}/retry"): {"job_id": JOB},
+            ("get", "/v1/jobs/{job_id}/result"): {"job_id": JOB},
+        }
+        for upload in ("/v1/sites/{site}/baseline", "/v1/sites/{site}/batches", "/v1/jobs/{job_id}/retry")
+    },
+    ("post", "/v1/jobs/{job_id}/cancel", "202"): {
+        ("get", "/v1/jobs/{job_id}"): {"job_id": JOB},
+        ("post", "/v1/jobs/{job_id}/retry"): {"job_id": JOB},
+    },
+}
+"""OpenAPI links (what a response's ids lead to), for clients and schemathesis' stateful phase:
+(method, path, status) -> {(method, path of the linked operation): {parameter: expression}}."""
+
+
 def _problem_schema_in_openapi(app: FastAPI) -> None:
-    """The error responses refer to components.schemas.Problem; put it there."""
+    """The error responses refer to components.schemas.Problem; put it there. Adds LINKS."""
     build = app.openapi
 
     def openapi() -> dict[str, Any]:
@@ -83,7 +112,19 @@ def _problem_schema_in_openapi(app: FastAPI) -> None:
             schema.setdefault("components", {}).setdefault("schemas", {})["Problem"] = (
                 Problem.model_json_schema()
             )
+            _add_links(schema)
             app.openapi_schema = schema
         return app.openapi_schema
 
     app.openapi = openapi  # type: ignore[method-assign]
+
+
+def _add_links(schema: dict[str, Any]) -> None:
+    paths = schema["paths"]
+    for (method, path, status), targets in LINKS.items():
+        response = paths[path][method]["responses"][status]
+        response["links"] = {
+            paths[target][verb]["operationId"]: {"operationId": paths[target][verb]["operationId"],
+                                                 "parameters": parameters}
+            for (verb, target), parameters in targets.items()
+        }  # fmt: skip

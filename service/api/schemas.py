@@ -10,9 +10,13 @@ from pydantic import BaseModel, Field
 SITE_NAME = r"^[a-z0-9][a-z0-9_-]{0,62}$"
 
 
+NO_NUL = r"^[^\x00]*$"
+"""Free text: anything but NUL (PostgreSQL text cannot hold it; refused on every database alike)."""
+
+
 class SiteCreate(BaseModel):
     name: str = Field(pattern=SITE_NAME, description="Lower-case letters, digits, '-' and '_'; used in URLs.")
-    description: str = Field(default="", max_length=2000)
+    description: str = Field(default="", max_length=2000, pattern=NO_NUL)
 
 
 class SitePublic(BaseModel):
@@ -27,7 +31,7 @@ class SitePublic(BaseModel):
 class KeyCreate(BaseModel):
     site: str = Field(pattern=SITE_NAME)
     scope: Literal["read", "write"] = "read"
-    name: str = Field(default="", max_length=200)
+    name: str = Field(default="", max_length=200, pattern=NO_NUL)
 
 
 class KeyPublic(BaseModel):

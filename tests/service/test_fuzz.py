@@ -15,6 +15,7 @@ from tests.service.conftest import ADMIN_KEY, Server
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLES_PER_OPERATION = 15
 CHECKS = "not_a_server_error,status_code_conformance,content_type_conformance,response_schema_conformance"
+PHASES = "examples,coverage,fuzzing,stateful"  # stateful: sequences along the OpenAPI links
 
 pytestmark = pytest.mark.slow
 
@@ -26,7 +27,7 @@ def test_schemathesis_finds_no_server_error_and_no_schema_violation(tmp_path: Pa
     try:
         command = [cli, "run", str(ROOT / "openapi.yaml"), "--url", server.url,
                    "-H", f"Authorization: Bearer {ADMIN_KEY}", "--max-examples", str(EXAMPLES_PER_OPERATION),
-                   "--checks", CHECKS, "--phases", "examples,coverage,fuzzing", "--seed", "1"]  # fmt: skip
+                   "--checks", CHECKS, "--phases", PHASES, "--seed", "1"]  # fmt: skip
         run = subprocess.run(command, capture_output=True, text=True, timeout=600)
     finally:
         server.stop()

@@ -215,6 +215,8 @@ def test_path_traversal_in_file_names_form_fields_and_path_parameters(env: Env) 
         hook = {"webhook_url": f"http://127.0.0.1/\x00../../{MARK}"}
         _problem(a.post(f"/v1/sites/{SITE_A}/batches", files=files[:1], data=hook), 422, "invalid-webhook")
         _problem(a.post("/v1/sites", json={"name": "nul", "description": "a\x00b"}), 422, "validation-error")
+        key = {"site": "nul", "name": "a\x00b"}
+        _problem(a.post("/v1/keys", json=key), 422, "validation-error")
         for name in HOSTILE_SITE_NAMES:
             _problem(a.post("/v1/sites", json={"name": name}), 422, "validation-error")
         # Path parameters.

@@ -17,8 +17,6 @@ router = APIRouter(prefix="/sites", tags=["sites"])
 @router.post("", status_code=201, response_model=SitePublic)
 def create_site(body: SiteCreate, db: SessionDep, _: AdminDep, response: Response) -> SitePublic:
     """Create a site (admin key)."""
-    if "\x00" in body.description:  # PostgreSQL text cannot hold it: refused on every database alike
-        raise ApiError(422, "validation-error", "description: must not contain NUL characters")
     if crud.get_site(db, body.name) is not None:
         raise ApiError(409, "site-exists", f"a site named {body.name!r} exists already; pick another name")
     try:
