@@ -28,6 +28,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import HTMLResponse, RedirectResponse
 from fastapi.routing import APIRoute
 from PIL import Image
+from sqlalchemy.exc import DBAPIError
 
 from service.api.deps import (
     AppState,
@@ -37,7 +38,7 @@ from service.api.deps import (
     readable_job,
     readable_site,
 )
-from service.api.errors import ApiError
+from service.api.errors import ApiError, database_unavailable
 from service.api.routes import jobs as job_routes
 from service.api.routes import versions as version_routes
 from service.db import crud
@@ -118,6 +119,12 @@ class HtmlErrorRoute(APIRoute):
                 return _error_page(exc.status, exc.title, exc.detail)
             except RequestValidationError:
                 return _error_page(404, "Not found", "there is no such page")
+            except DBAPIError as exc:
+                if not database_unavailable(exc):
+                    raise
+                log.warning(log_event("database_unavailable", path=request.url.path))
+                return _error_page(503, "Service unavailable", "the database cannot be reached right now; "
+                                   "reload this page in a moment")  # fmt: skip
             except Exception as exc:
                 log.exception(log_event("unhandled_error", path=request.url.path, error=type(exc).__name__))
                 return _error_page(

@@ -55,6 +55,11 @@ def _unavailable_errors() -> tuple[type[BaseException], ...]:
 _UNAVAILABLE = _unavailable_errors()
 
 
+def database_unavailable(exc: DBAPIError) -> bool:
+    """The error says the database is unreachable (answered 503), not that a statement was bad."""
+    return bool(exc.connection_invalidated or isinstance(exc.orig, _UNAVAILABLE))
+
+
 class ApiError(Exception):
     """An error a client can act on: HTTP status, stable problem type, a message saying what to do."""
 
@@ -102,7 +107,7 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(DBAPIError)
     async def _database(request: Request, exc: DBAPIError) -> JSONResponse:
-        if not (exc.connection_invalidated or isinstance(exc.orig, _UNAVAILABLE)):
+        if not database_unavailable(exc):
             return await _unexpected(request, exc)
         log.warning(log_event("database_unavailable", path=request.url.path, error=type(exc.orig).__name__))
         return problem(503, "database-unavailable", "the database cannot be reached right now; nothing was "

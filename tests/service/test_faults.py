@@ -180,6 +180,9 @@ def test_the_database_going_away_gives_503_and_the_service_recovers_by_itself(
         _problem(site.post("/v1/sites/fx/batches", files=_files(synthetic_site.post_images[:1])), 503,
                  "database-unavailable")  # fmt: skip
         assert site.get("/v1/readyz").status_code == 503
+        cookie = {"scar3d_key": site.headers["Authorization"].split()[1]}
+        page = httpx.get(f"{faulty.url}/ui/sites/fx", cookies=cookie)  # the dashboard: an HTML 503
+        assert page.status_code == 503 and "database cannot be reached" in page.text
         assert site.get("/v1/healthz").status_code == 200  # the process itself is alive
     finally:
         proxy.start()
