@@ -16,11 +16,11 @@ from pathlib import Path
 import httpx
 import pytest
 
+from tests.conftest import SyntheticSite
 from tests.service.conftest import (
     ADMIN_KEY,
     SMALL_PIPELINE,
     Server,
-    SyntheticSite,
     _postgres_database,
     wait_job,
 )
