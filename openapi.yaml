@@ -127,6 +127,14 @@ paths:
               operationId: upload_batch_v1_sites__site__batches_post
               parameters:
                 site: $response.body#/name
+            list_changes_v1_sites__site__changes_get:
+              operationId: list_changes_v1_sites__site__changes_get
+              parameters:
+                site: $response.body#/name
+            set_retention_v1_sites__site__retention_put:
+              operationId: set_retention_v1_sites__site__retention_put
+              parameters:
+                site: $response.body#/name
         '400':
           description: Bad request
           content:
@@ -207,6 +215,270 @@ paths:
             application/json:
               schema:
                 $ref: '#/components/schemas/SitePublic'
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/sites/{site}/retention:
+    put:
+      tags:
+      - sites
+      summary: Set Retention
+      description: Give the site its own retention policy (admin key); `scar3d gc`
+        and the service apply it.
+      operationId: set_retention_v1_sites__site__retention_put
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      requestBody:
+        required: true
+        content:
+          application/json:
+            schema:
+              $ref: '#/components/schemas/Retention'
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SitePublic'
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+    delete:
+      tags:
+      - sites
+      summary: Reset Retention
+      description: The site follows the server's retention policy (SCAR3D_RETENTION)
+        again.
+      operationId: reset_retention_v1_sites__site__retention_delete
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/SitePublic'
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/sites/{site}/changes:
+    get:
+      tags:
+      - sites
+      summary: List Changes
+      description: Change objects found by the site's batch jobs, oldest first, with
+        the version each committed.
+      operationId: list_changes_v1_sites__site__changes_get
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      - name: since
+        in: query
+        required: false
+        schema:
+          type: integer
+          minimum: 0
+          description: Only changes of versions after this one.
+          default: 0
+          title: Since
+        description: Only changes of versions after this one.
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                type: array
+                items:
+                  $ref: '#/components/schemas/ChangePublic'
+                title: Response List Changes V1 Sites  Site  Changes Get
         '400':
           description: Bad request
           content:
@@ -747,6 +1019,180 @@ paths:
           description: Successful Response
           content:
             image/png: {}
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/sites/{site}/versions/{ref}/pin:
+    put:
+      tags:
+      - versions
+      summary: Pin Version
+      description: Keep the version whatever the retention policy says, until it is
+        unpinned.
+      operationId: pin_version_v1_sites__site__versions__ref__pin_put
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VersionPublic'
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+    delete:
+      tags:
+      - versions
+      summary: Unpin Version
+      description: Let the retention policy decide about the version again.
+      operationId: unpin_version_v1_sites__site__versions__ref__pin_delete
+      parameters:
+      - name: ref
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Ref
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/VersionPublic'
         '400':
           description: Bad request
           content:
@@ -2240,6 +2686,47 @@ components:
       required:
       - images
       title: Body_upload_batch_v1_sites__site__batches_post
+    ChangePublic:
+      properties:
+        version:
+          type: integer
+          title: Version
+        job:
+          type: string
+          title: Job
+        id:
+          type: integer
+          title: Id
+        label:
+          type: string
+          title: Label
+        box_min:
+          items:
+            type: number
+          type: array
+          title: Box Min
+        box_max:
+          items:
+            type: number
+          type: array
+          title: Box Max
+        views:
+          items:
+            type: string
+          type: array
+          title: Views
+      type: object
+      required:
+      - version
+      - job
+      - id
+      - label
+      - box_min
+      - box_max
+      - views
+      title: ChangePublic
+      description: A change object found by a batch job, with the version that job
+        committed.
     Health:
       properties:
         status:
@@ -2461,6 +2948,40 @@ components:
       - created_at
       - revoked
       title: KeyPublic
+    Retention:
+      properties:
+        keep_last:
+          anyOf:
+          - type: integer
+            minimum: 0.0
+          - type: 'null'
+          title: Keep Last
+          description: The newest versions kept.
+        daily_days:
+          anyOf:
+          - type: integer
+            minimum: 0.0
+          - type: 'null'
+          title: Daily Days
+          description: Newest version of each day, this many days back.
+        weekly_weeks:
+          anyOf:
+          - type: integer
+            minimum: 0.0
+          - type: 'null'
+          title: Weekly Weeks
+          description: Newest of each ISO week, this many weeks back.
+        monthly_months:
+          anyOf:
+          - type: integer
+            minimum: 0.0
+          - type: 'null'
+          title: Monthly Months
+          description: Newest of each month, this many months back.
+      type: object
+      title: Retention
+      description: A site's retention policy; a field left out takes the policy's
+        default (service/gc.py).
     SiteCreate:
       properties:
         name:
@@ -2498,6 +3019,14 @@ components:
         versions:
           type: integer
           title: Versions
+        retention:
+          anyOf:
+          - additionalProperties:
+              type: integer
+            type: object
+          - type: 'null'
+          title: Retention
+          description: 'The site''s own retention policy; null: the server''s (SCAR3D_RETENTION).'
         links:
           additionalProperties:
             type: string
@@ -2546,6 +3075,18 @@ components:
           - type: string
           - type: 'null'
           title: Job
+        pinned:
+          type: boolean
+          title: Pinned
+          description: Kept by every retention policy until unpinned.
+          default: false
+        stored_bytes:
+          anyOf:
+          - type: integer
+          - type: 'null'
+          title: Stored Bytes
+          description: Bytes this version added to storage (chunks its parent did
+            not have).
         links:
           additionalProperties:
             type: string

@@ -23,6 +23,7 @@ from typing import IO, Any
 from service.api.errors import ApiError
 from service.config import Settings
 from service.storage import Storage
+from service.versionstore import FILES, iter_file, listing, materialize, read_files
 
 SPOOL_BYTES = 32 * 1024 * 1024
 """A bundle.zip is built in memory up to this size, on disk beyond it."""
@@ -35,16 +36,32 @@ _lock = threading.Lock()
 _loaded: OrderedDict[str, Any] = OrderedDict()
 
 
-def local_bundle(settings: Settings, storage: Storage, location: str) -> Path:
+MATERIALIZED_BUNDLES = 8
+"""Bundles the API process keeps written out in its scratch folder (for renders), newest used."""
+
+
+def bundle_folder(storage: Storage, location: str, folder: Path) -> Path:
+    """The version's bundle as a local folder: read in place when it is a plain folder on a local
+    store, else written into `folder` (its files assembled from their chunks)."""
     local = storage.local_path(location)
-    if local is not None:
+    if local is not None and read_files(storage, location) is None:
         return local
-    cache = Path(settings.scratch_dir) / "bundles" / location.replace("/", "_")
-    if not (cache / ".complete").is_file():
-        shutil.rmtree(cache, ignore_errors=True)
-        storage.get_dir(location, cache)
-        (cache / ".complete").touch()
-    return cache
+    if not folder.is_dir():
+        materialize(storage, location, folder)
+    return folder
+
+
+def local_bundle(settings: Settings, storage: Storage, location: str) -> Path:
+    """The version's bundle in the API's scratch cache (the least recently used ones dropped)."""
+    cache = Path(settings.scratch_dir) / "bundles"
+    folder = bundle_folder(storage, location, cache / location.replace("/", "_"))
+    if folder.is_relative_to(cache):
+        folder.touch()
+        kept = sorted((p for p in cache.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                      key=lambda p: p.stat().st_mtime, reverse=True)  # fmt: skip
+        for old in kept[MATERIALIZED_BUNDLES:]:
+            shutil.rmtree(old, ignore_errors=True)
+    return folder
 
 
 def loaded_bundle(settings: Settings, storage: Storage, location: str) -> Any:
@@ -67,15 +84,16 @@ def zip_bundle(storage: Storage, location: str, folder: str) -> IO[bytes]:
     """The bundle as a zip (entries under `folder/`), rewound, in a spooled temporary file."""
     out: IO[bytes] = SpooledTemporaryFile(max_size=SPOOL_BYTES)  # noqa: SIM115 - returned to the caller
     with zipfile.ZipFile(out, "w") as archive:
-        for rel in storage.list(location):
-            if rel.startswith(".") or "/." in rel:
+        for rel in listing(storage, location):
+            if rel.startswith(".") or "/." in rel or rel == FILES:
                 continue
             info = zipfile.ZipInfo(f"{folder}/{rel}")
             info.compress_type = (
                 zipfile.ZIP_STORED if Path(rel).suffix.lower() in STORED_SUFFIXES else zipfile.ZIP_DEFLATED
             )
-            with storage.open(f"{location}/{rel}") as src, archive.open(info, "w", force_zip64=True) as dst:
-                shutil.copyfileobj(src, dst)
+            with archive.open(info, "w", force_zip64=True) as dst:
+                for piece in iter_file(storage, location, rel):
+                    dst.write(piece)
     out.seek(0)
     return out
 

@@ -145,6 +145,41 @@ def worker(
         stop.set()
 
 
+@app.command()
+def gc(
+    site: Annotated[str | None, typer.Option(help="Only this site (default: every site).")] = None,
+    dry_run: Annotated[bool, typer.Option(help="Report what would be deleted; delete nothing.")] = False,
+    grace_s: Annotated[
+        float | None, typer.Option(help="Unused chunks younger than this stay (default SCAR3D_GC_GRACE_S).")
+    ] = None,
+) -> None:
+    """Apply the sites' retention policies: delete the versions they do not keep, then the stored
+    chunks and folders no kept version uses. Safe while jobs run."""
+    from service.db.migrate import MigrationError, check_current
+    from service.db.session import make_engine, make_sessionmaker
+    from service.gc import collect
+
+    configure_logging()
+    settings = _settings()
+    try:
+        check_current(settings.resolved_database_url)
+        policy = settings.retention_policy()
+    except (MigrationError, ValueError) as exc:
+        raise _fail(exc) from exc
+    factory = make_sessionmaker(make_engine(settings.resolved_database_url))
+    grace = settings.gc_grace_s if grace_s is None else grace_s
+    try:
+        reports = collect(factory, settings.storage(), policy, grace, dry_run, site)
+    except KeyError as exc:
+        raise _fail(ValueError(f"no site named {site!r}")) from exc
+    verb = "would delete" if dry_run else "deleted"
+    for r in reports:
+        typer.echo(
+            f"{r.site}: kept {r.kept}; {verb} versions {r.deleted_versions}, {r.deleted_chunks} chunks "
+            f"({r.freed_bytes} bytes), {r.deleted_folders} folders; {r.stored_bytes} bytes stored"
+        )
+
+
 DEMO_OUT = Path("demo_out")
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import Field, SecretStr
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -14,6 +14,10 @@ from scar3d_core.pipeline import PipelineConfig
 from service.storage import Storage
 
 MiB = 1024 * 1024
+
+
+if TYPE_CHECKING:
+    from service.gc import RetentionPolicy
 
 
 class Settings(BaseSettings):
@@ -97,6 +101,15 @@ class Settings(BaseSettings):
     """First wait between webhook attempts; doubled after each."""
     webhook_timeout_s: float = Field(default=10.0, gt=0)
     """Timeout of one webhook call."""
+    retention: dict[str, int] = Field(default_factory=dict)
+    """Default retention policy of sites without their own (JSON object of service.gc.RetentionPolicy
+    fields: keep_last, daily_days, weekly_weeks, monthly_months); unset fields: the policy's defaults."""
+    gc_every_s: float = Field(default=3600.0, ge=0)
+    """The embedded pool and `scar3d worker` apply the retention policies this often (0: only
+    `scar3d gc` does)."""
+    gc_grace_s: float = Field(default=6 * 3600.0, gt=0)
+    """Unused stored chunks and version folders younger than this are not collected (longer than the
+    time a job takes from writing its new version's chunks to committing it)."""
     pipeline_config: Path | None = None
     """JSON file of `scar3d_core.pipeline.PipelineConfig` (the same file `scar3d ... --config` reads);
     unset: the defaults."""
@@ -120,6 +133,12 @@ class Settings(BaseSettings):
     @cached_property
     def pipeline(self) -> PipelineConfig:
         return load_config(PipelineConfig, self.pipeline_config)
+
+    def retention_policy(self) -> RetentionPolicy:
+        """The default retention policy (`retention`)."""
+        from service.gc import RetentionPolicy
+
+        return RetentionPolicy.from_dict(self.retention)
 
     def admin_key_value(self) -> str | None:
         return self.admin_key.get_secret_value() if self.admin_key is not None else None

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import posixpath
 import shutil
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -119,6 +119,18 @@ class Storage:
         if not self.fs.exists(prefix):
             return []
         return sorted(posixpath.relpath(p, prefix) for p in self.fs.find(prefix))
+
+    def entries(self, key: str) -> Sequence[tuple[str, int, float]]:
+        """(key relative to `key`, size, modification time in unix seconds) of every file under it."""
+        prefix = self.path(key)
+        if not self.fs.exists(prefix):
+            return []
+        out = []
+        for path, info in self.fs.find(prefix, detail=True).items():
+            stamp = info.get("mtime", info.get("LastModified", info.get("last_modified", 0.0)))
+            seconds = stamp.timestamp() if hasattr(stamp, "timestamp") else float(stamp or 0.0)
+            out.append((posixpath.relpath(path, prefix), int(info.get("size") or 0), seconds))
+        return sorted(out)
 
     def delete(self, key: str) -> None:
         path = self.path(key)

@@ -82,6 +82,8 @@ LINKS: dict[tuple[str, str, str], dict[tuple[str, str], dict[str, str]]] = {
         ("get", "/v1/sites/{site}/jobs"): {"site": SITE},
         ("post", "/v1/sites/{site}/baseline"): {"site": SITE},
         ("post", "/v1/sites/{site}/batches"): {"site": SITE},
+        ("get", "/v1/sites/{site}/changes"): {"site": SITE},
+        ("put", "/v1/sites/{site}/retention"): {"site": SITE},
     },
     ("post", "/v1/keys", "201"): {("delete", "/v1/keys/{key_id}"): {"key_id": "$response.body#/id"}},
     **{

@@ -15,8 +15,10 @@ def site_public(db: Session, site: Site) -> SitePublic:
     return SitePublic(
         name=site.name, description=site.description, created_at=site.created_at,
         latest_version=latest.number if latest else None, versions=crud.count_versions(db, site.id),
+        retention=site.retention,
         links={"self": base, "versions": f"{base}/versions", "latest": f"{base}/versions/latest",
-               "jobs": f"{base}/jobs", "batches": f"{base}/batches", "baseline": f"{base}/baseline"},
+               "jobs": f"{base}/jobs", "batches": f"{base}/batches", "baseline": f"{base}/baseline",
+               "changes": f"{base}/changes", "retention": f"{base}/retention"},
     )  # fmt: skip
 
 
@@ -34,7 +36,8 @@ def version_public(site: Site, version: SceneVersion) -> VersionPublic:
     return VersionPublic(
         site=site.name, number=version.number, parent=version.parent, state=version.state,
         created_at=version.created_at, gaussians=version.gaussians, cameras=version.cameras,
-        images=version.images, job=version.job_id, links=links,
+        images=version.images, job=version.job_id, pinned=version.pinned,
+        stored_bytes=(version.info or {}).get("stored", {}).get("new_bytes"), links=links,
     )  # fmt: skip
 
 

@@ -25,6 +25,9 @@ class SitePublic(BaseModel):
     created_at: datetime
     latest_version: int | None
     versions: int
+    retention: dict[str, int] | None = Field(
+        default=None, description="The site's own retention policy; null: the server's (SCAR3D_RETENTION)."
+    )
     links: dict[str, str]
 
 
@@ -58,7 +61,38 @@ class VersionPublic(BaseModel):
     cameras: int
     images: int
     job: str | None
+    pinned: bool = Field(default=False, description="Kept by every retention policy until unpinned.")
+    stored_bytes: int | None = Field(
+        default=None, description="Bytes this version added to storage (chunks its parent did not have)."
+    )
     links: dict[str, str]
+
+
+class Retention(BaseModel):
+    """A site's retention policy; a field left out takes the policy's default (service/gc.py)."""
+
+    keep_last: int | None = Field(default=None, ge=0, description="The newest versions kept.")
+    daily_days: int | None = Field(
+        default=None, ge=0, description="Newest version of each day, this many days back."
+    )
+    weekly_weeks: int | None = Field(
+        default=None, ge=0, description="Newest of each ISO week, this many weeks back."
+    )
+    monthly_months: int | None = Field(
+        default=None, ge=0, description="Newest of each month, this many months back."
+    )
+
+
+class ChangePublic(BaseModel):
+    """A change object found by a batch job, with the version that job committed."""
+
+    version: int
+    job: str
+    id: int
+    label: str
+    box_min: list[float]
+    box_max: list[float]
+    views: list[str]
 
 
 class JobPublic(BaseModel):

@@ -145,3 +145,14 @@ def has_unfinished_baseline_job(db: Session, site_id: int) -> bool:
         )
         or 0
     ) > 0
+
+
+def change_jobs(db: Session, site_id: int, since: int) -> Sequence[Job]:
+    """The site's succeeded batch jobs that committed a version after `since`, in version order."""
+    return db.scalars(
+        select(Job)
+        .where(
+            Job.site_id == site_id, Job.kind == "batch", Job.state == "succeeded", Job.result_version > since
+        )
+        .order_by(Job.result_version)
+    ).all()

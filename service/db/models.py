@@ -16,6 +16,7 @@ from sqlalchemy import (
     String,
     Text,
     UniqueConstraint,
+    false,
 )
 from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column, relationship
@@ -55,6 +56,9 @@ class Site(Base):
     description: Mapped[str] = mapped_column(Text, default="")
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
+    retention: Mapped[dict[str, Any] | None] = mapped_column(nullable=True)
+    """The site's retention policy (service/gc.py RetentionPolicy fields); None: the server's."""
+
     versions: Mapped[list[SceneVersion]] = relationship(back_populates="site", order_by="SceneVersion.number")
 
 
@@ -75,6 +79,8 @@ class SceneVersion(Base):
     images: Mapped[int] = mapped_column(Integer, default=0)
     job_id: Mapped[str | None] = mapped_column(String(32), nullable=True)
     info: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    pinned: Mapped[bool] = mapped_column(Boolean, default=False, server_default=false())
+    """Kept by every retention policy until unpinned."""
 
     site: Mapped[Site] = relationship(back_populates="versions")
 

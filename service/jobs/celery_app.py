@@ -23,6 +23,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from service.config import Settings
 from service.db.models import Job, utcnow
 from service.db.session import make_engine, make_sessionmaker, transaction
+from service.gc import ScheduledCollection
 from service.jobs.queue import claim_job, recover, runnable
 from service.jobs.webhooks import send_webhooks
 from service.logs import log_event
@@ -135,10 +136,13 @@ def start_sweeper(settings: Settings) -> threading.Event:
     factory = make_sessionmaker(make_engine(settings.resolved_database_url))
     dispatch = CeleryDispatcher(settings, factory)
 
+    collection = ScheduledCollection(settings, factory)
+
     def loop() -> None:
         while not stop.wait(settings.sweep_s):
             try:
                 sweep(settings, factory, dispatch)
+                collection.due()
             except Exception:
                 log.exception(log_event("sweep_failed"))
 

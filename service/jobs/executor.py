@@ -19,6 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from service.config import Settings
 from service.db.models import Job, utcnow
 from service.db.session import transaction
+from service.gc import ScheduledCollection
 from service.jobs.queue import Claim, claim_next, recover
 from service.jobs.runner import run_in_process
 from service.jobs.webhooks import send_webhooks
@@ -52,6 +53,7 @@ class LocalExecutor:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._last_stale_check = 0.0
+        self._gc = ScheduledCollection(settings, factory)
 
     def start(self) -> None:
         """Re-queue jobs a previous process left running, then start claiming."""
@@ -105,6 +107,7 @@ class LocalExecutor:
             log.info(log_event("job_claimed", job=claim.public_id, attempt=claim.attempts, pid=process.pid))
         self._enforce_cancels()
         send_webhooks(self.settings, self.factory)
+        self._gc.due()
 
     def _reap(self) -> None:
         for job_id, run in list(self.running.items()):

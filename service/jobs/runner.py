@@ -11,12 +11,13 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from sqlalchemy.orm import Session, sessionmaker
 
-from service.bundles import local_bundle
+from service.bundles import bundle_folder
 from service.config import Settings
 from service.db.models import Batch, Job, SceneVersion, Site
 from service.db.session import make_engine, make_sessionmaker, transaction
@@ -33,6 +34,7 @@ from service.jobs.queue import (
 )
 from service.logs import log_event
 from service.storage import Storage
+from service.versionstore import read_files, store_version
 
 log = logging.getLogger("scar3d.worker")
 
@@ -193,11 +195,15 @@ def _store(storage: Storage, local: Path, key: str, what: str) -> None:
             storage.delete(key)
         except OSError:
             log.warning(log_event("cleanup_failed", key=key))
-        raise JobFailed(
-            f"the artifact store failed while writing {what} ({exc}); nothing was committed: "
-            "retry the job (POST /v1/jobs/<id>/retry) once the store works",
-            "storage-error",
-        ) from exc
+        raise _store_failed(what, exc) from exc
+
+
+def _store_failed(what: str, exc: OSError) -> JobFailed:
+    return JobFailed(
+        f"the artifact store failed while writing {what} ({exc}); nothing was committed: "
+        "retry the job (POST /v1/jobs/<id>/retry) once the store works",
+        "storage-error",
+    )
 
 
 def _version_key(site: Site, number: int, claim: Claim) -> str:
@@ -206,18 +212,25 @@ def _version_key(site: Site, number: int, claim: Claim) -> str:
 
 def _commit_bundle(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim,
                    site: Site, bundle_root: Path, number: int, parent: int | None, summary: dict[str, Any],
-                   reporter: _Reporter, result_key: str | None = None) -> None:  # fmt: skip
+                   reporter: _Reporter, result_key: str | None = None,
+                   base_location: str | None = None) -> None:  # fmt: skip
+    """Store the bundle as version `number` (only the chunks its base version lacks), then commit
+    the row; the file list is written last, so no row ever points at a partial version."""
     from scar3d_core.scene.bundle import load_bundle
 
     reporter("commit: writing the bundle", 0.97)
     bundle = load_bundle(bundle_root)
     key = _version_key(site, number, claim)
-    _store(storage, bundle_root, key, f"version {number}")  # completely written before the row exists
+    try:
+        base = read_files(storage, base_location) if base_location else None
+        stored = store_version(storage, bundle_root, key, base)
+    except OSError as exc:
+        raise _store_failed(f"version {number}", exc) from exc
     reporter("commit: new version", 0.99)
     failpoint("commit.version_row")
+    info = {"manifest": bundle.manifest.get("counts", {}), "stored": asdict(stored)}
     version = SceneVersion(number=number, parent=parent, location=key, gaussians=len(bundle.model),
-                           cameras=len(bundle.cameras), images=len(bundle.cameras),
-                           info={"manifest": bundle.manifest.get("counts", {})})  # fmt: skip
+                           cameras=len(bundle.cameras), images=len(bundle.cameras), info=info)  # fmt: skip
     summary = {**summary, "new_version": number}
     commit_version(factory, claim, version, summary, result_key, reporter.close())
 
@@ -333,7 +346,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
             raise JobFailed(f"site {site.name!r} has no baseline yet; upload one first", "no-baseline")
         db.get(Job, claim.job_id).base_version = base.number  # type: ignore[union-attr]
     reporter("prepare: fetching the bundle and photos", 0.0)
-    bundle_dir = local_bundle(settings, storage, base.location)
+    bundle_dir = bundle_folder(storage, base.location, work / "base")
     by_client = _fetch_images(storage, batch, work / "photos")
     intrinsics, priors = _camera_options(batch.options, by_client)
     cfg = settings.pipeline
@@ -369,7 +382,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
                               progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f))  # fmt: skip
     summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
     _commit_bundle(settings, factory, storage, claim, site, work / "bundle", base.number + 1, base.number,
-                   summary, reporter, result_key)  # fmt: skip
+                   summary, reporter, result_key, base.location)  # fmt: skip
 
 
 def _stored_result(job: Job, storage: Storage, base_version: int) -> str | None:
@@ -380,6 +393,10 @@ def _stored_result(job: Job, storage: Storage, base_version: int) -> str | None:
         return None
     key = str(stored.get("key", ""))
     return key if key and storage.exists(f"{key}/result.json") else None
+
+
+CHANGE_FIELDS = ("id", "label", "box_min", "box_max", "views")
+"""What a job's summary keeps of each change object (GET /v1/sites/{site}/changes)."""
 
 
 def _result_summary(doc: dict[str, Any], base_version: int) -> dict[str, Any]:
@@ -393,6 +410,7 @@ def _result_summary(doc: dict[str, Any], base_version: int) -> dict[str, Any]:
         "removals": sum(o.get("label") == "removal" for o in objects),
         "base_version": base_version,
         "seconds": doc.get("seconds", {}),
+        "changes": [{k: o.get(k) for k in CHANGE_FIELDS} for o in objects],
     }
     if not objects:
         summary["note"] = (

@@ -26,7 +26,7 @@ CRASH_POINTS = {  # each attempt of the retried job dies at the next one
     "stage.register": "crash",
     "stage.detect": "crash",
     "stage.update": "crash",  # the change result stored
-    "storage.put.versions": "crash after 3",  # part of the new version's files written
+    "storage.put.blobs": "crash after 1",  # one of the new version's chunks written
     "commit.version_row": "crash",  # the bundle complete, the row not yet committed
 }
 
@@ -201,7 +201,7 @@ def test_a_store_failure_in_the_commit_then_a_retry_killed_at_every_stage(
     version appears and nothing half-written stays. The retry's process is then killed at every
     stage of the batch in turn (one crash per attempt) and still commits exactly one version."""
     versions = _versions(site)
-    point = _failpoint(faulty, "storage.put.versions", "error after 2")  # 2 files written, then fails
+    point = _failpoint(faulty, "storage.put.blobs", "error after 1")  # a chunk written, then it fails
     answer = site.post("/v1/sites/fx/batches", files=_files(synthetic_site.post_images))
     assert answer.status_code == 202, answer.text
     job = wait_job(site, answer.json()["id"])
@@ -209,7 +209,7 @@ def test_a_store_failure_in_the_commit_then_a_retry_killed_at_every_stage(
     assert f"version {versions[-1] + 1}" in str(job["error"]) and "retry" in str(job["error"])
     assert not point.exists()
     assert _versions(site) == versions  # no version appeared
-    assert _version_folders(faulty) == len(versions)  # the half-written folder was removed
+    assert _version_folders(faulty) == len(versions)  # nothing at the new version's key
 
     points = [_failpoint(faulty, name, action) for name, action in CRASH_POINTS.items()]
     again = site.post(f"/v1/jobs/{job['id']}/retry")

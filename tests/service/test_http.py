@@ -313,7 +313,26 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         )
         assert client.version("lab", etag=latest["etag"]) is None
         client.download("lab", "latest", "bundle.zip", tmp_path / "v2.zip")
-        assert "lab-v2/manifest.json" in zipfile.ZipFile(tmp_path / "v2.zip").namelist()
+        names = zipfile.ZipFile(tmp_path / "v2.zip").namelist()
+        assert "lab-v2/manifest.json" in names and "lab-v2/files.json" not in names
+        # Content-addressed storage: version 2 stored only what changed (the photos, the SfM model and
+        # most of scene.ply are version 1's chunks), and it downloads whole.
+        v2 = writer.get("/v1/sites/lab/versions/2").json()
+        v2_zip = sum(i.file_size for i in zipfile.ZipFile(tmp_path / "v2.zip").infolist())
+        assert 0 < v2["stored_bytes"] < 0.5 * v2_zip, (v2["stored_bytes"], v2_zip)
+    # The change history, pins and the site's retention policy.
+    changes = writer.get("/v1/sites/lab/changes").json()
+    assert [(c["version"], c["job"]) for c in changes] == [(2, job_id)] * len(result["objects"])
+    assert {c["label"] for c in changes} == {o["label"] for o in result["objects"]}
+    assert writer.get("/v1/sites/lab/changes", params={"since": 2}).json() == []
+    assert writer.put("/v1/sites/lab/versions/1/pin").json()["pinned"] is True
+    assert writer.get("/v1/sites/lab/versions/1").json()["pinned"] is True
+    assert writer.delete("/v1/sites/lab/versions/1/pin").json()["pinned"] is False
+    _problem(writer.put("/v1/sites/lab/retention", json={"keep_last": 3}), 403, "forbidden")  # admin only
+    with admin(server) as a:
+        assert a.put("/v1/sites/lab/retention", json={"keep_last": 3}).json()["retention"] == {"keep_last": 3}
+        _problem(a.put("/v1/sites/lab/retention", json={"keep_last": -1}), 422, "validation-error")
+        assert a.delete("/v1/sites/lab/retention").json()["retention"] is None
     metrics = writer.get("/v1/metrics").text
     assert 'scar3d_job_stage_seconds_count{kind="batch",stage="register"} 1.0' in metrics
     jobs = writer.get("/v1/sites/lab/jobs", params={"state": "succeeded"}).json()

@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Response
+import json
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Query, Response
 from sqlalchemy.exc import IntegrityError
 
-from service.api.deps import AdminDep, PrincipalDep, ReadSite, SessionDep
+from service.api.deps import AdminDep, PrincipalDep, ReadSite, SessionDep, StateDep
 from service.api.errors import ApiError
 from service.api.present import site_public
-from service.api.schemas import SiteCreate, SitePublic
+from service.api.schemas import ChangePublic, Retention, SiteCreate, SitePublic
 from service.db import crud
 
 router = APIRouter(prefix="/sites", tags=["sites"])
@@ -37,3 +40,42 @@ def list_sites(db: SessionDep, principal: PrincipalDep) -> list[SitePublic]:
 @router.get("/{site}", response_model=SitePublic)
 def get_site(site: ReadSite, db: SessionDep) -> SitePublic:
     return site_public(db, site)
+
+
+@router.put("/{site}/retention", response_model=SitePublic)
+def set_retention(site: ReadSite, body: Retention, db: SessionDep, _: AdminDep) -> SitePublic:
+    """Give the site its own retention policy (admin key); `scar3d gc` and the service apply it."""
+    site.retention = body.model_dump(exclude_none=True)
+    db.flush()
+    return site_public(db, site)
+
+
+@router.delete("/{site}/retention", response_model=SitePublic)
+def reset_retention(site: ReadSite, db: SessionDep, _: AdminDep) -> SitePublic:
+    """The site follows the server's retention policy (SCAR3D_RETENTION) again."""
+    site.retention = None
+    db.flush()
+    return site_public(db, site)
+
+
+CHANGE_FIELDS = ("id", "label", "box_min", "box_max", "views")
+
+
+@router.get("/{site}/changes", response_model=list[ChangePublic])
+def list_changes(
+    site: ReadSite,
+    db: SessionDep,
+    state: StateDep,
+    since: Annotated[int, Query(ge=0, description="Only changes of versions after this one.")] = 0,
+) -> list[ChangePublic]:
+    """Change objects found by the site's batch jobs, oldest first, with the version each committed."""
+    out = []
+    for job in crud.change_jobs(db, site.id, since):
+        objects: list[dict[str, Any]] | None = (job.summary or {}).get("changes")
+        if objects is None and job.result_location:  # a job from before the summaries listed them
+            doc = json.loads(state.storage.read_bytes(f"{job.result_location}/result.json"))
+            objects = doc.get("objects", [])
+        for obj in objects or []:
+            fields = {k: obj[k] for k in CHANGE_FIELDS}
+            out.append(ChangePublic(version=job.result_version or 0, job=job.public_id, **fields))
+    return out

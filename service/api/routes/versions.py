@@ -9,13 +9,14 @@ from typing import Annotated
 from fastapi import APIRouter, Header, Query, Request, Response
 from fastapi.responses import FileResponse, StreamingResponse
 
-from service.api.deps import ReadSite, SessionDep, StateDep
+from service.api.deps import ReadSite, SessionDep, StateDep, WriteSite
 from service.api.errors import ApiError
 from service.api.present import version_public
 from service.api.schemas import VersionPublic
 from service.bundles import loaded_bundle, zip_bundle
 from service.db import crud
 from service.db.models import SceneVersion, Site
+from service.versionstore import iter_file, listing, read_files
 
 router = APIRouter(prefix="/sites/{site}/versions", tags=["versions"])
 
@@ -73,13 +74,17 @@ def get_version(ref: VersionRef, site: ReadSite, db: SessionDep, response: Respo
 
 
 def _file(state: StateDep, version: SceneVersion, name: str, media: str, download: str) -> Response:
-    key = f"{version.location}/{name}"
     headers = {"ETag": _etag(version), "Content-Disposition": f'attachment; filename="{download}"'}
-    local = state.storage.local_path(key)
-    if local is not None:
-        return FileResponse(local, media_type=media, headers=headers)
-    headers["Content-Length"] = str(state.storage.size(key))
-    return StreamingResponse(state.storage.iter_bytes(key), media_type=media, headers=headers)
+    if read_files(state.storage, version.location) is None:  # a version stored as a plain folder
+        local = state.storage.local_path(f"{version.location}/{name}")
+        if local is not None:
+            return FileResponse(local, media_type=media, headers=headers)
+    size = listing(state.storage, version.location).get(name)
+    if size is None:
+        raise ApiError(404, "file-not-found", f"version {version.number} has no {name}")
+    headers["Content-Length"] = str(size)
+    return StreamingResponse(iter_file(state.storage, version.location, name), media_type=media,
+                             headers=headers)  # fmt: skip
 
 
 @router.get(
@@ -162,3 +167,21 @@ def render(
         color = rasterize(bundle.model, cam).color.clamp(0, 1)
     headers = {"ETag": f'"{version.number}-{cam.name}-{cam.width}"', "Cache-Control": "max-age=86400"}
     return Response(encode_png(color), media_type="image/png", headers=headers)
+
+
+@router.put("/{ref}/pin", response_model=VersionPublic)
+def pin_version(ref: VersionRef, site: WriteSite, db: SessionDep) -> VersionPublic:
+    """Keep the version whatever the retention policy says, until it is unpinned."""
+    version = _version(db, site, ref)
+    version.pinned = True
+    db.flush()
+    return version_public(site, version)
+
+
+@router.delete("/{ref}/pin", response_model=VersionPublic)
+def unpin_version(ref: VersionRef, site: WriteSite, db: SessionDep) -> VersionPublic:
+    """Let the retention policy decide about the version again."""
+    version = _version(db, site, ref)
+    version.pinned = False
+    db.flush()
+    return version_public(site, version)

@@ -1,0 +1,201 @@
+"""Content-addressed version storage (service/versionstore.py) and retention with garbage
+collection (service/gc.py) on a crafted history."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+from datetime import UTC, datetime, timedelta
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from scar3d_core.scene.ply import write_ply
+from service.cli import app as cli_app
+from service.db import crud
+from service.db.migrate import upgrade
+from service.db.models import Job, SceneVersion
+from service.db.session import make_engine, make_sessionmaker, transaction
+from service.gc import RetentionPolicy, VersionStamp, collect_site, versions_to_keep
+from service.storage import Storage
+from service.versionstore import (
+    ChunkConfig,
+    blob_root,
+    iter_file,
+    listing,
+    materialize,
+    ply_boundaries,
+    read_files,
+    store_version,
+)
+from tests.render.scenes import random_model
+
+GAUSSIANS = 20_000
+NOW = datetime(2026, 12, 13, 12, 0, tzinfo=UTC)
+
+
+def _bundle(folder: Path, model, images: dict[str, bytes], version: int) -> Path:  # type: ignore[no-untyped-def]
+    (folder / "images").mkdir(parents=True)
+    (folder / "sfm").mkdir()
+    write_ply(model, folder / "scene.ply")
+    for name, data in images.items():
+        (folder / "images" / name).write_bytes(data)
+    (folder / "sfm" / "points3D.bin").write_bytes(b"points" * 1000)
+    (folder / "manifest.json").write_text(f'{{"version": {version}}}')
+    return folder
+
+
+def _files(folder: Path) -> dict[str, str]:
+    return {
+        p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture()
+def storage(tmp_path: Path) -> Storage:
+    return Storage(str(tmp_path / "data" / "artifacts"))  # where SCAR3D_DATA_DIR=tmp_path/data puts it
+
+
+def test_a_new_version_stores_only_the_chunks_that_changed(storage: Storage, tmp_path: Path) -> None:
+    rng = np.random.default_rng(0)
+    images = {f"pre_{i:04d}.png": rng.bytes(50_000) for i in range(10)}
+    model = random_model(1, GAUSSIANS, dtype=torch.float32)
+    v1 = _bundle(tmp_path / "v1", model, images, 1)
+    first = store_version(storage, v1, "sites/1/versions/1-a", None)
+    assert first.new_bytes >= sum(p.stat().st_size for p in v1.rglob("*") if p.is_file())  # all new
+
+    # Version 2: an object of 300 Gaussians removed from the middle, 200 new ones appended.
+    keep = torch.ones(GAUSSIANS, dtype=torch.bool)
+    keep[9000:9300] = False
+    added = random_model(2, 200, dtype=torch.float32)
+    model2 = type(model).cat([model.subset(torch.nonzero(keep).squeeze(1)), added])
+    v2 = _bundle(tmp_path / "v2", model2, images, 2)
+    base = read_files(storage, "sites/1/versions/1-a")
+    second = store_version(storage, v2, "sites/1/versions/2-b", base)
+    ply = (v2 / "scene.ply").stat().st_size
+    assert second.new_bytes < 0.15 * ply, (second, ply)  # the images, the SfM file and most chunks shared
+    assert second.new_bytes >= 200 * 248  # at least the appended Gaussians
+
+    # Both read back complete and exact, whole and streamed.
+    for location, folder in (("sites/1/versions/1-a", v1), ("sites/1/versions/2-b", v2)):
+        out = materialize(storage, location, tmp_path / f"out-{folder.name}")
+        assert _files(out) == _files(folder)
+        streamed = b"".join(iter_file(storage, location, "scene.ply"))
+        assert streamed == (folder / "scene.ply").read_bytes()
+        assert listing(storage, location)["scene.ply"] == len(streamed)
+
+
+def test_chunk_boundaries_depend_on_content_only() -> None:
+    rng = np.random.default_rng(3)
+    records = rng.integers(0, 256, size=(40_000, 248), dtype=np.uint8)
+    config = ChunkConfig(records_per_chunk=256, max_records_per_chunk=2048)
+    ends = ply_boundaries(records, config)
+    assert ends[-1] == len(records) and all(b > a for a, b in zip([0, *ends], ends, strict=False))
+    sizes = np.diff([0, *ends])
+    assert 64 < sizes.mean() < 1024 and sizes.max() <= config.max_records_per_chunk
+
+    def chunks(recs: np.ndarray) -> set[bytes]:
+        cut = ply_boundaries(recs, config)
+        return {hashlib.sha256(recs[a:b].tobytes()).digest() for a, b in zip([0, *cut], cut, strict=False)}
+
+    before = chunks(records)
+    after = chunks(np.concatenate([records[:20_000], records[20_050:]]))  # 50 records deleted
+    assert len(after - before) <= 2 and len(before - after) <= 2
+
+
+def test_a_version_stored_as_a_plain_folder_is_still_read(storage: Storage, tmp_path: Path) -> None:
+    folder = _bundle(tmp_path / "legacy", random_model(4, 50, dtype=torch.float32), {"a.png": b"x" * 10}, 1)
+    storage.put_dir(folder, "sites/1/versions/1-old")
+    assert read_files(storage, "sites/1/versions/1-old") is None
+    assert _files(materialize(storage, "sites/1/versions/1-old", tmp_path / "out")) == _files(folder)
+
+
+def test_versions_to_keep_follows_each_rule() -> None:
+    day = timedelta(days=1)
+    history = [  # (number, age): one version every 5 days for 200 days, then 4 today
+        *((n, (200 - 5 * (n - 1)) * day) for n in range(1, 41)),
+        (41, timedelta(hours=5)),
+        (42, timedelta(hours=3)),
+        (43, timedelta(hours=2)),
+        (44, timedelta(hours=1)),
+    ]
+    stamps = [VersionStamp(n, NOW - age, pinned=n == 3) for n, age in history]
+    policy = RetentionPolicy(keep_last=2, daily_days=12, weekly_weeks=3, monthly_months=2)
+    keep = versions_to_keep(stamps, policy, NOW, protected={20})
+    # keep_last: 43, 44. Daily (12 days back, from 12-01 12:00): 44 for today, 40 (12-08), 39
+    # (12-03). Weekly (21 days, from 11-22 12:00): ISO week 50 (Mon 12-07 to 12-13): 44; week 49: 39
+    # (12-03); week 48: 38 (Sat 11-28, newer than 37 of Mon 11-23). Monthly (December, November):
+    # 44 and 38. Pinned 3, protected 20.
+    assert keep == {44, 43, 40, 39, 38, 3, 20}
+
+
+def test_gc_keeps_what_the_policy_names_and_every_chunk_those_versions_use(
+    storage: Storage, tmp_path: Path
+) -> None:
+    url = f"sqlite:///{tmp_path / 'gc.db'}"
+    upgrade(url)
+    factory = make_sessionmaker(make_engine(url))
+    rng = np.random.default_rng(1)
+    images = {f"pre_{i}.png": rng.bytes(20_000) for i in range(4)}
+    model = random_model(5, 5000, dtype=torch.float32)
+    with transaction(factory) as db:
+        site_id = crud.create_site(db, "g", "").id
+    locations, base = {}, None
+    for n in range(1, 9):  # each version drops 100 Gaussians and adds one photo
+        model = model.subset(torch.arange(100, len(model)))
+        images[f"post_{n}.png"] = rng.bytes(20_000)
+        folder = _bundle(tmp_path / f"b{n}", model, images, n)
+        locations[n] = f"sites/{site_id}/versions/{n}-job{n}-a1"
+        store_version(storage, folder, locations[n], base)
+        base = read_files(storage, locations[n])
+        with transaction(factory) as db:
+            db.add(SceneVersion(site_id=site_id, number=n, parent=n - 1 or None, location=locations[n],
+                                created_at=NOW - timedelta(days=40 - n), pinned=n == 2))  # fmt: skip
+    expected = {f"v{n}": _files(tmp_path / f"b{n}") for n in range(1, 9)}
+    with transaction(factory) as db:  # a job running on top of version 5 protects it
+        job = crud.add_job(db, site_id, "batch", None, None)
+        db.get(Job, job.id).state, db.get(Job, job.id).base_version = "running", 5  # type: ignore[union-attr]
+    # Leftovers: a crashed attempt's folder, a chunk a job is writing right now, an old orphan chunk.
+    storage.put_bytes(f"sites/{site_id}/versions/9-crashed-a1/files.json", b"{}")
+    root = blob_root(locations[1])
+    storage.put_bytes(f"{root}/ff/ff-fresh", b"being written")
+    storage.put_bytes(f"{root}/ee/ee-old", b"orphan")
+    old = time.time() - 7200
+    os.utime(storage.local_path(f"{root}/ee/ee-old"), (old, old))  # type: ignore[arg-type]
+    os.utime(storage.local_path(f"sites/{site_id}/versions/9-crashed-a1/files.json"), (old, old))  # type: ignore[arg-type]
+    for location in locations.values():  # the stored chunks are old too
+        for rel, _, _ in storage.entries(location):
+            os.utime(storage.local_path(f"{location}/{rel}"), (old, old))  # type: ignore[arg-type]
+    for rel, _, _ in storage.entries(root):
+        if not rel.endswith("ff-fresh"):
+            os.utime(storage.local_path(f"{root}/{rel}"), (old, old))  # type: ignore[arg-type]
+
+    policy = RetentionPolicy(keep_last=2, daily_days=0, weekly_weeks=0, monthly_months=0)
+    dry = collect_site(factory, storage, "g", policy, grace_s=3600, dry_run=True, now=NOW)
+    assert dry.deleted_versions == [1, 3, 4, 6] and storage.exists(f"{locations[1]}/files.json")
+    # The real collection through the CLI, as an operator runs it (the policy from SCAR3D_RETENTION).
+    env = {"SCAR3D_DATABASE_URL": url, "SCAR3D_DATA_DIR": str(tmp_path / "data"),
+           "SCAR3D_RETENTION": json.dumps(policy.to_dict()), "SCAR3D_GC_GRACE_S": "3600"}  # fmt: skip
+    run = CliRunner().invoke(cli_app, ["gc", "--site", "g"], env=env)
+    assert run.exit_code == 0, run.output
+    assert "g: kept [2, 5, 7, 8]; deleted versions [1, 3, 4, 6]" in run.output
+    assert "1 folders" in run.output
+    with transaction(factory) as db:
+        assert [v.number for v in crud.list_versions(db, site_id)] == [2, 5, 7, 8]
+    for n in (2, 5, 7, 8):  # every file of every kept version is intact
+        assert _files(materialize(storage, locations[n], tmp_path / f"check{n}")) == expected[f"v{n}"]
+    for n in (1, 3, 4, 6):
+        assert not storage.exists(f"{locations[n]}/files.json")
+    assert not storage.exists(f"{root}/ee/ee-old") and storage.exists(f"{root}/ff/ff-fresh")
+    assert not storage.exists(f"sites/{site_id}/versions/9-crashed-a1/files.json")
+    assert dry.deleted_chunks > 0 and dry.freed_bytes > 0
+    assert dry.deleted_folders == 5  # the 4 versions' and the crashed attempt's
+    again = collect_site(factory, storage, "g", policy, grace_s=3600, now=NOW)
+    assert again.deleted_versions == [] and again.deleted_chunks == 0  # nothing more to collect
