@@ -1,0 +1,200 @@
+"""A site that lives for months: 20 successive batches on one synthetic room, each with one change
+(some undone later, an object moved twice), each committed as the next version in the service's
+content-addressed storage. Per step: detection F1 against the ground truth, registration success
+and error, PSNR of the regions no change touched (the updated scene against the first version,
+on fixed test views), storage used.
+
+    python benchmarks/bench_chain.py --work /tmp/chain [--steps 20] [--iterations 400]
+        [--write docs/benchmarks.md]
+
+The pipeline runs as a batch job runs it (scar3d_core.pipeline.detect_batch, update_bundle) with
+the default configuration; versions are stored with service.versionstore as the service stores
+them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from PIL import Image
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_render import machine, write_section  # noqa: E402
+
+import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
+from scar3d_core.eval.detection import batch_scores  # noqa: E402
+from scar3d_core.eval.metrics import psnr  # noqa: E402
+from scar3d_core.pipeline import (  # noqa: E402
+    BaselineConfig,
+    PipelineConfig,
+    build_baseline,
+    detect_batch,
+    registration_errors,
+    update_bundle,
+)
+from scar3d_core.render import rasterize  # noqa: E402
+from scar3d_core.scene.bundle import load_bundle  # noqa: E402
+from scar3d_core.scene.camera import Camera  # noqa: E402
+from scar3d_core.scene.imageio import load_image  # noqa: E402
+from scar3d_core.synthetic.chain import ChainConfig, generate_chain  # noqa: E402
+from scar3d_core.train import TrainConfig  # noqa: E402
+from service.storage import Storage  # noqa: E402
+from service.versionstore import read_files, store_version  # noqa: E402
+
+MARK = "bench_chain"
+GAUSSIAN_BYTES = 62 * 4
+"""Bytes of one Gaussian in the reference PLY layout (degree-3 SH)."""
+
+
+def _mask(path: Path) -> np.ndarray:
+    return np.asarray(Image.open(path)) > 127
+
+
+def _unchanged_psnr(bundle_dir: Path, tests: Path, names: list[str]) -> tuple[float, float]:
+    """(PSNR against the test photos, PSNR against version 1's renders) over the untouched pixels."""
+    bundle = load_bundle(bundle_dir)
+    cams = {Path(c.name).stem: c for c in bundle.cameras}
+    photo_scores, first_scores = [], []
+    for name in names:
+        truth = load_image(tests / f"{name}.png")
+        keep = torch.from_numpy(_mask(tests / f"{name}_unchanged.png"))
+        with torch.no_grad():
+            image = rasterize(bundle.model, cams[name]).color.clamp(0, 1).float()
+        photo_scores.append(psnr(image, truth.float(), keep))
+        first = tests.parent / "v1" / f"{name}.pt"
+        if not first.exists():
+            torch.save(image, first)
+        first_scores.append(psnr(image, torch.load(first), keep))
+    return float(np.mean(photo_scores)), float(np.mean(first_scores))
+
+
+def _stored_bytes(root: Path) -> int:
+    return sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--work", type=Path, required=True)
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--iterations", type=int, default=400)
+    parser.add_argument("--write", type=Path, default=None)
+    args = parser.parse_args()
+    work = args.work
+    chain = work / "chain"
+    t0 = time.perf_counter()
+    if not (chain / "chain.json").exists():
+        shutil.rmtree(chain, ignore_errors=True)
+        generate_chain(chain, ChainConfig(steps=args.steps))
+    doc = json.loads((chain / "chain.json").read_text())
+    gen_s = time.perf_counter() - t0
+    gt = {
+        name: Camera.from_dict(entry, name)
+        for name, entry in json.loads((chain / "cameras.json").read_text()).items()
+    }
+    cfg = PipelineConfig()
+    bundle = work / "v1"
+    if not (bundle / "manifest.json").exists():
+        shutil.rmtree(bundle, ignore_errors=True)
+        train = TrainConfig(iterations=args.iterations)
+        build_baseline(chain / "pre" / "images", bundle, BaselineConfig(train=train))
+    store_root = work / "store"
+    shutil.rmtree(store_root, ignore_errors=True)
+    storage = Storage(str(store_root))
+    store_version(storage, bundle, "sites/1/versions/1", None)
+    first_bytes = _stored_bytes(store_root)
+    (chain / "tests" / "v1").mkdir(exist_ok=True)
+    for old in (chain / "tests" / "v1").glob("*.pt"):
+        old.unlink()
+    tests = doc["tests"]
+    base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests)
+    rows = []
+    photos_bytes, changed_gaussians = 0, 0
+    for step in doc["steps"][: args.steps]:
+        k = step["step"]
+        images = chain / "steps" / str(k) / "images"
+        photos_bytes += sum(p.stat().st_size for p in images.iterdir())
+        result = work / f"result{k}"
+        shutil.rmtree(result, ignore_errors=True)
+        t = time.perf_counter()
+        regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
+        detect_s = time.perf_counter() - t
+        names = [Path(r.name).stem for r in regs]
+        masks = chain / "steps" / str(k) / "masks"
+        views = {Path(v.name).stem: v for v in detection.views}
+        empty = np.zeros_like(_mask(masks / f"{names[0]}_addition.png"))
+        pred_a = [views[n].addition.numpy() if n in views else empty for n in names]
+        pred_r = [views[n].removal.numpy() if n in views else empty for n in names]
+        gt_a = [_mask(masks / f"{n}_addition.png") for n in names]
+        gt_r = [_mask(masks / f"{n}_removal.png") for n in names]
+        scores = batch_scores(pred_a, pred_r, gt_a, gt_r)
+        reg = registration_errors(load_bundle(bundle), regs, gt)
+        nxt = work / f"v{k + 1}"
+        shutil.rmtree(nxt, ignore_errors=True)
+        t = time.perf_counter()
+        update, _ = update_bundle(bundle, result, nxt, cfg.update)
+        update_s = time.perf_counter() - t
+        changed_gaussians += update.removed + update.added
+        stored = store_version(
+            storage, nxt, f"sites/1/versions/{k + 1}", read_files(storage, f"sites/1/versions/{k}")
+        )
+        photo_db, first_db = _unchanged_psnr(nxt, chain / "tests" / str(k), tests)
+        total = _stored_bytes(store_root)
+        bound = 1.5 * (first_bytes + photos_bytes + changed_gaussians * GAUSSIAN_BYTES)
+        row = {"step": k, "change": step["kind"], "f1": scores.f1, "iou": scores.iou,
+               "registered": f"{reg['registered']}/{reg['photos']}",
+               "rotation_deg": reg["median_refined_rotation_deg"],
+               "center_px": reg["median_refined_center_px"],
+               "unchanged_psnr": photo_db, "psnr_vs_v1": first_db, "new_bytes": stored.new_bytes,
+               "stored_bytes": total, "bound_bytes": bound, "objects": len(detection.objects),
+               "detect_s": round(detect_s, 1), "update_s": round(update_s, 1)}  # fmt: skip
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        if bundle.name != "v1":
+            shutil.rmtree(bundle, ignore_errors=True)
+        shutil.rmtree(result, ignore_errors=True)
+        bundle = nxt
+    (work / "chain_results.json").write_text(
+        json.dumps({"base_unchanged_psnr": base_photo, "rows": rows}, indent=1)
+    )
+    lines = [
+        f"<!-- {MARK}:start -->",
+        "## Version chain (`benchmarks/bench_chain.py`)",
+        "",
+        f"{time.strftime('%Y-%m-%d')}, {machine()}. One generated room (`scar3d_core.synthetic.chain`), "
+        f"baseline from 30 photos ({args.iterations} iterations), {len(rows)} batches of 4 photos, one "
+        "change "
+        "each (remove, insert, translate, undo, rotate, move again, repeated), default configuration, every "
+        "version stored content-addressed (`service/versionstore.py`). Unchanged-region PSNR: the version's "
+        f"render against the test photo on the pixels no change so far touched (5 baseline views; version 1: "
+        f"{base_photo:.2f} dB); vs v1: against version 1's render on the same pixels. Storage bound: 1.5 x "
+        "(first bundle + the batches' photos + 248 B per removed or added Gaussian). Generating the room: "
+        f"{gen_s:.0f} s.",
+        "",
+        "| step | change | F1 | IoU | registered | rot. err (deg) | centre err (px) | unchanged PSNR | vs v1 "
+        "| new bytes | stored | bound | s detect / update |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['step']} | {r['change']} | {r['f1']:.2f} | {r['iou']:.2f} | {r['registered']} | "
+            f"{r['rotation_deg']:.2f} | {r['center_px']:.1f} | {r['unchanged_psnr']:.2f} | "
+            f"{r['psnr_vs_v1']:.1f} | {r['new_bytes'] / 1e6:.2f} MB | {r['stored_bytes'] / 1e6:.1f} MB | "
+            f"{r['bound_bytes'] / 1e6:.1f} MB | "
+            f"{r['detect_s']} / {r['update_s']} |"
+        )
+    lines.append(f"<!-- {MARK}:end -->")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.write:
+        write_section(args.write, text, MARK)
+
+
+if __name__ == "__main__":
+    main()

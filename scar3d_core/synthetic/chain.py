@@ -1,0 +1,159 @@
+"""A chain of changes in one synthetic room, for a site that lives for months: the dense baseline
+walk of the first state, then one post-change batch per step, each step changing one object of the
+previous step's state (some changes undone later, some objects moved twice).
+
+Layout of the folder (`generate_chain`):
+
+    pre/images/<cam>.png             dense walk of state 0 (the baseline's photos)
+    cameras.json                     every camera (world frame): pre, each step's post views, tests
+    steps/<k>/images/<cam>.png       post views of state k (k = 1 .. steps)
+    steps/<k>/masks/<cam>_addition.png, _removal.png   change of state k against state k - 1
+    tests/<k>/<cam>.png, <cam>_unchanged.png           fixed test views of state k; pixels no change
+                                                       up to step k touched (for drift of the rest)
+    chain.json                       the step list: kind, object, and each view's changed fraction
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from scar3d_core.scene.camera import Camera
+from scar3d_core.synthetic.cameras import CameraConfig, covered_by, pre_walk, targeted_views
+from scar3d_core.synthetic.changes import Change, ChangeConfig, _one_change
+from scar3d_core.synthetic.generate import _save_png, change_masks
+from scar3d_core.synthetic.layout import Layout, LayoutConfig, make_layout
+from scar3d_core.synthetic.scene import render_view
+
+UNDO = "undo"
+"""Put back an object an earlier step removed, or take out one an earlier step inserted."""
+MOVE_AGAIN = "move-again"
+"""Translate an object an earlier step translated."""
+
+
+@dataclass(frozen=True)
+class ChainConfig:
+    """A chain of changes in one room."""
+
+    layout_seed: int = 1
+    """Which room."""
+    steps: int = 20
+    """Post-change batches."""
+    schedule: tuple[str, ...] = ("remove", "insert", "translate", UNDO, "rotate", MOVE_AGAIN)
+    """Change of step k: schedule[(k - 1) % len]; undo and move-again fall back to a removal when
+    there is nothing to undo or move again."""
+    seed: int = 0
+    """Seed of the changes and the post cameras."""
+    test_every: int = 8
+    """Every this many baseline cameras is a test view (drift of the unchanged regions)."""
+    supersample: int = 2
+    """Colour rays per pixel along each axis."""
+    min_change_fraction: float = 0.003
+    """A post view is redrawn (up to a limit) until the step's object covers this fraction of it."""
+    cameras: CameraConfig = field(default_factory=lambda: CameraConfig(pre_views=30, post_views=4))
+    """Camera paths and image size (post_views: per step)."""
+    layout: LayoutConfig = field(default_factory=LayoutConfig)
+    """Room generator ranges."""
+    change_config: ChangeConfig = field(default_factory=ChangeConfig)
+    """Change placement."""
+
+
+def _step_change(kind: str, room: Layout, history: list[Change], rng: np.random.Generator,
+                 cfg: ChainConfig) -> Change:  # fmt: skip
+    """Apply one change of `kind` to `room` (in place); returns it."""
+    if kind == UNDO:
+        live = {o.id for o in room.state.objects}
+        for past in reversed(history):
+            if past.op == "remove" and past.object_id not in live and past.before is not None:
+                room.state.objects.append(past.before)
+                return Change("insert", past.before.id, past.before.name, None, past.before)
+            if past.op == "insert" and past.object_id in live and past.after is not None:
+                gone = next(o for o in room.state.objects if o.id == past.object_id)
+                room.state.objects = [o for o in room.state.objects if o.id != past.object_id]
+                return Change("remove", past.object_id, past.after.name, gone, None)
+        kind = "remove"
+    if kind == MOVE_AGAIN:
+        moved = {c.object_id for c in history if c.op == "translate"}
+        live = {o.id for o in room.state.objects}
+        again = sorted(moved & live)
+        if again:
+            others = {o.id for o in room.state.objects if o.id != again[-1]}
+            return _one_change("translate", room, rng, cfg.change_config, cfg.layout, others)
+        kind = "remove"
+    return _one_change(kind, room, rng, cfg.change_config, cfg.layout, set())
+
+
+def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Path:
+    """Render the chain into `out_dir` (layout in the module docstring); returns the folder."""
+    cfg = config or ChainConfig()
+    out = Path(out_dir)
+    room = make_layout(cfg.layout_seed, cfg.layout)
+    first = copy.deepcopy(room.state)
+    pre_cams = pre_walk(room, np.random.default_rng([cfg.layout_seed, 1]), cfg.cameras)
+    rng = np.random.default_rng([cfg.layout_seed, cfg.seed, 3])
+    for cam in pre_cams:
+        image = render_view(room.state, cam, cfg.supersample, True, True).image
+        _save_png(out / "pre" / "images" / f"{cam.name}.png", image)  # type: ignore[arg-type]
+    tests = pre_cams[:: cfg.test_every]
+    cameras: dict[str, dict[str, object]] = {c.name: {**c.to_dict(), "split": "pre"} for c in pre_cams}
+    history: list[Change] = []
+    touched: set[int] = set()
+    steps = []
+    _write_tests(out / "tests" / "0", room, tests, first, touched, cfg)
+    for k in range(1, cfg.steps + 1):
+        before = copy.deepcopy(room)
+        kind = cfg.schedule[(k - 1) % len(cfg.schedule)]
+        change = _step_change(kind, room, history, rng, cfg)
+        history.append(change)
+        touched.add(change.object_id)
+        changed_pre = {change.object_id} if change.before is not None else set()
+        changed_post = {change.object_id} if change.after is not None else set()
+        targets = [((o.box()[0] + o.box()[1]) / 2) for o in (change.before, change.after) if o is not None]
+
+        def shows(cam: Camera, target: np.ndarray, b: Layout = before, pre: set[int] = changed_pre,
+                  post: set[int] = changed_post) -> bool:  # fmt: skip
+            if not covered_by(cam, target, pre_cams, cfg.cameras):
+                return False
+            small = cam.scaled(cam.width // 4, cam.height // 4)
+            ids_b, ids_a = (
+                render_view(b.state, small, shade=False).ids,
+                render_view(room.state, small, shade=False).ids,
+            )
+            add, rem = change_masks(ids_b, ids_a, pre, post)
+            return float((add | rem).mean()) >= cfg.min_change_fraction
+
+        views = targeted_views(room, targets, cfg.cameras.post_views, rng, cfg.cameras, f"s{k:02d}", shows)
+        fractions = {}
+        for cam in views:
+            after = render_view(room.state, cam, cfg.supersample, True, True)
+            ids_before = render_view(before.state, cam, shade=False).ids
+            add, rem = change_masks(ids_before, after.ids, changed_pre, changed_post)
+            folder = out / "steps" / str(k)
+            _save_png(folder / "images" / f"{cam.name}.png", after.image)  # type: ignore[arg-type]
+            _save_png(folder / "masks" / f"{cam.name}_addition.png", add)
+            _save_png(folder / "masks" / f"{cam.name}_removal.png", rem)
+            fractions[cam.name] = float((add | rem).mean())
+            cameras[cam.name] = {**cam.to_dict(), "split": f"step{k}"}
+        _write_tests(out / "tests" / str(k), room, tests, first, touched, cfg)
+        steps.append({"step": k, "kind": change.op, "scheduled": kind, "object": change.object_id,
+                      "name": change.name, "views": fractions})  # fmt: skip
+    (out / "cameras.json").write_text(json.dumps(cameras, indent=1))
+    doc = {"layout_seed": cfg.layout_seed, "steps": steps, "tests": [c.name for c in tests]}
+    (out / "chain.json").write_text(json.dumps(doc, indent=1))
+    return out
+
+
+def _write_tests(folder: Path, room: Layout, tests: list[Camera], first: object, touched: set[int],
+                 cfg: ChainConfig) -> None:  # fmt: skip
+    """The test views of the room's state and the pixels no change so far has touched."""
+    for cam in tests:
+        now = render_view(room.state, cam, cfg.supersample, True, True)
+        ids_first = render_view(first, cam, shade=False).ids  # type: ignore[arg-type]
+        hit = sorted(touched)
+        unchanged = (ids_first == now.ids) & ~np.isin(now.ids, hit) & ~np.isin(ids_first, hit)
+        _save_png(folder / f"{cam.name}.png", now.image)  # type: ignore[arg-type]
+        _save_png(folder / f"{cam.name}_unchanged.png", unchanged)
