@@ -31,6 +31,8 @@ from scar3d_core.synthetic.scene import render_view
 
 UNDO = "undo"
 """Put back an object an earlier step removed, or take out one an earlier step inserted."""
+UNDONE = " (undo)"
+"""Suffix of the name of a change that undoes an earlier one."""
 MOVE_AGAIN = "move-again"
 """Translate an object an earlier step translated."""
 
@@ -65,16 +67,19 @@ class ChainConfig:
 def _step_change(kind: str, room: Layout, history: list[Change], rng: np.random.Generator,
                  cfg: ChainConfig) -> Change:  # fmt: skip
     """Apply one change of `kind` to `room` (in place); returns it."""
-    if kind == UNDO:
+    if kind == UNDO:  # the most recent insertion or removal not undone yet (and not an undo)
         live = {o.id for o in room.state.objects}
+        undone = {c.object_id for c in history if c.name.endswith(UNDONE)}
         for past in reversed(history):
+            if past.name.endswith(UNDONE) or past.object_id in undone:
+                continue
             if past.op == "remove" and past.object_id not in live and past.before is not None:
                 room.state.objects.append(past.before)
-                return Change("insert", past.before.id, past.before.name, None, past.before)
+                return Change("insert", past.before.id, past.before.name + UNDONE, None, past.before)
             if past.op == "insert" and past.object_id in live and past.after is not None:
                 gone = next(o for o in room.state.objects if o.id == past.object_id)
                 room.state.objects = [o for o in room.state.objects if o.id != past.object_id]
-                return Change("remove", past.object_id, past.after.name, gone, None)
+                return Change("remove", past.object_id, past.after.name + UNDONE, gone, None)
         kind = "remove"
     if kind == MOVE_AGAIN:
         moved = {c.object_id for c in history if c.op == "translate"}
