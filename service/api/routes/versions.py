@@ -169,19 +169,20 @@ def render(
     return Response(encode_png(color), media_type="image/png", headers=headers)
 
 
+def _pin(db: SessionDep, site: Site, ref: str, pinned: bool) -> VersionPublic:
+    version = _version(db, site, ref)
+    version.pinned = pinned
+    db.flush()
+    return version_public(site, version)
+
+
 @router.put("/{ref}/pin", response_model=VersionPublic)
 def pin_version(ref: VersionRef, site: WriteSite, db: SessionDep) -> VersionPublic:
     """Keep the version whatever the retention policy says, until it is unpinned."""
-    version = _version(db, site, ref)
-    version.pinned = True
-    db.flush()
-    return version_public(site, version)
+    return _pin(db, site, ref, True)
 
 
 @router.delete("/{ref}/pin", response_model=VersionPublic)
 def unpin_version(ref: VersionRef, site: WriteSite, db: SessionDep) -> VersionPublic:
     """Let the retention policy decide about the version again."""
-    version = _version(db, site, ref)
-    version.pinned = False
-    db.flush()
-    return version_public(site, version)
+    return _pin(db, site, ref, False)
