@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_render import machine, write_section  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
+from scar3d_core.errors import Scar3dError  # noqa: E402
 from scar3d_core.eval.detection import batch_scores  # noqa: E402
 from scar3d_core.eval.metrics import psnr  # noqa: E402
 from scar3d_core.pipeline import (  # noqa: E402
@@ -116,6 +117,7 @@ def main() -> None:
     base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests)
     rows = []
     photos_bytes, changed_gaussians = 0, 0
+    version = 1
     for step in doc["steps"][: args.steps]:
         k = step["step"]
         images = chain / "steps" / str(k) / "images"
@@ -123,7 +125,18 @@ def main() -> None:
         result = work / f"result{k}"
         shutil.rmtree(result, ignore_errors=True)
         t = time.perf_counter()
-        regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
+        try:
+            regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
+        except Scar3dError as exc:  # the service fails such a job; the site stays at its version
+            print(f"step {k}: {exc}", flush=True)
+            first = {"unchanged_psnr": base_photo, "psnr_vs_v1": float("inf"), "stored_bytes": first_bytes,
+                     "bound_bytes": 1.5 * first_bytes}  # fmt: skip
+            last = rows[-1] if rows else first
+            rows.append({**last, "step": k, "change": step["kind"], "f1": 0.0, "iou": 0.0,
+                         "registered": f"0/{len(list(images.iterdir()))}", "rotation_deg": float("nan"),
+                         "center_px": float("nan"), "new_bytes": 0, "objects": 0, "failed": True,
+                         "detect_s": round(time.perf_counter() - t, 1), "update_s": 0.0})  # fmt: skip
+            continue
         detect_s = time.perf_counter() - t
         names = [Path(r.name).stem for r in regs]
         masks = chain / "steps" / str(k) / "masks"
@@ -141,9 +154,9 @@ def main() -> None:
         update, _ = update_bundle(bundle, result, nxt, cfg.update)
         update_s = time.perf_counter() - t
         changed_gaussians += update.removed + update.added
-        stored = store_version(
-            storage, nxt, f"sites/1/versions/{k + 1}", read_files(storage, f"sites/1/versions/{k}")
-        )
+        base = read_files(storage, f"sites/1/versions/{version}")
+        version += 1
+        stored = store_version(storage, nxt, f"sites/1/versions/{version}", base)
         photo_db, first_db = _unchanged_psnr(nxt, chain / "tests" / str(k), tests)
         total = _stored_bytes(store_root)
         bound = 1.5 * (first_bytes + photos_bytes + changed_gaussians * GAUSSIAN_BYTES)

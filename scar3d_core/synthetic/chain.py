@@ -54,8 +54,9 @@ class ChainConfig:
     """Every this many baseline cameras is a test view (drift of the unchanged regions)."""
     supersample: int = 2
     """Colour rays per pixel along each axis."""
-    min_change_fraction: float = 0.003
-    """A post view is redrawn (up to a limit) until the step's object covers this fraction of it."""
+    min_change_fraction: float = 0.01
+    """A post view is redrawn (up to a limit) until the step's object covers this fraction of it
+    (a robot photographs what it came to inspect; the suite's scenarios use 0.003)."""
     cameras: CameraConfig = field(default_factory=lambda: CameraConfig(pre_views=30, post_views=4))
     """Camera paths and image size (post_views: per step)."""
     layout: LayoutConfig = field(default_factory=LayoutConfig)
