@@ -125,5 +125,6 @@ def test_a_service_on_s3_storage(
     import s3fs
 
     keys = s3fs.S3FileSystem(**s3).find(f"{BUCKET}/service")
-    assert any(k.endswith("scene.ply") and "/versions/2-" in k for k in keys)
+    assert any(k.endswith("/files.json") and "/versions/2-" in k for k in keys)  # content-addressed
+    assert any("/blobs/" in k for k in keys)
     assert not (tmp_path / "data" / "artifacts").exists()  # nothing went to the local folder
