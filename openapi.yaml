@@ -464,6 +464,7 @@ paths:
         required: false
         schema:
           type: integer
+          maximum: 2147483647
           minimum: 0
           description: Only changes of versions after this one.
           default: 0

@@ -325,6 +325,8 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
     assert [(c["version"], c["job"]) for c in changes] == [(2, job_id)] * len(result["objects"])
     assert {c["label"] for c in changes} == {o["label"] for o in result["objects"]}
     assert writer.get("/v1/sites/lab/changes", params={"since": 2}).json() == []
+    huge = {"since": 2**70}  # past the integer column: was a 500 (schemathesis)
+    _problem(writer.get("/v1/sites/lab/changes", params=huge), 422, "validation-error")
     assert writer.put("/v1/sites/lab/versions/1/pin").json()["pinned"] is True
     assert writer.get("/v1/sites/lab/versions/1").json()["pinned"] is True
     assert writer.delete("/v1/sites/lab/versions/1/pin").json()["pinned"] is False

@@ -59,6 +59,8 @@ def reset_retention(site: ReadSite, db: SessionDep, _: AdminDep) -> SitePublic:
 
 
 CHANGE_FIELDS = ("id", "label", "box_min", "box_max", "views")
+MAX_VERSION = 2**31 - 1
+"""Largest version number (the database column is a 32-bit integer)."""
 
 
 @router.get("/{site}/changes", response_model=list[ChangePublic])
@@ -66,7 +68,9 @@ def list_changes(
     site: ReadSite,
     db: SessionDep,
     state: StateDep,
-    since: Annotated[int, Query(ge=0, description="Only changes of versions after this one.")] = 0,
+    since: Annotated[
+        int, Query(ge=0, le=MAX_VERSION, description="Only changes of versions after this one.")
+    ] = 0,
 ) -> list[ChangePublic]:
     """Change objects found by the site's batch jobs, oldest first, with the version each committed."""
     out = []
