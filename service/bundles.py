@@ -23,7 +23,7 @@ from typing import IO, Any
 from service.api.errors import ApiError
 from service.config import Settings
 from service.storage import Storage
-from service.versionstore import FILES, iter_file, listing, materialize, read_files
+from service.versionstore import FILES, StoredVersion, materialize, read_files
 
 SPOOL_BYTES = 32 * 1024 * 1024
 """A bundle.zip is built in memory up to this size, on disk beyond it."""
@@ -84,7 +84,8 @@ def zip_bundle(storage: Storage, location: str, folder: str) -> IO[bytes]:
     """The bundle as a zip (entries under `folder/`), rewound, in a spooled temporary file."""
     out: IO[bytes] = SpooledTemporaryFile(max_size=SPOOL_BYTES)  # noqa: SIM115 - returned to the caller
     with zipfile.ZipFile(out, "w") as archive:
-        for rel in listing(storage, location):
+        version = StoredVersion.open(storage, location)
+        for rel in version.listing():
             if rel.startswith(".") or "/." in rel or rel == FILES:
                 continue
             info = zipfile.ZipInfo(f"{folder}/{rel}")
@@ -92,7 +93,7 @@ def zip_bundle(storage: Storage, location: str, folder: str) -> IO[bytes]:
                 zipfile.ZIP_STORED if Path(rel).suffix.lower() in STORED_SUFFIXES else zipfile.ZIP_DEFLATED
             )
             with archive.open(info, "w", force_zip64=True) as dst:
-                for piece in iter_file(storage, location, rel):
+                for piece in version.iter_file(rel):
                     dst.write(piece)
     out.seek(0)
     return out

@@ -26,7 +26,7 @@ from service.db.models import Job, SceneVersion, Site
 from service.db.session import transaction
 from service.logs import log_event
 from service.storage import Storage
-from service.versionstore import blob_key, blob_root, read_files, referenced
+from service.versionstore import THUMBS, blob_key, read_files, referenced, site_blobs
 
 log = logging.getLogger("scar3d.gc")
 
@@ -137,7 +137,7 @@ def collect_site(factory: sessionmaker[Session], storage: Storage, site_name: st
     if not dry_run:
         for location in gone_locations:  # after the rows: no answer points at a deleted folder
             storage.delete(location)
-            storage.delete(f"thumbs/{location}")
+            storage.delete(f"{THUMBS}/{location}")
     _sweep(storage, site_id, kept_locations, time.time() - grace_s, dry_run, report)  # file times: the clock
     log.info(log_event("gc_done", site=site_name, deleted_versions=len(report.deleted_versions),
                        deleted_chunks=report.deleted_chunks, freed_bytes=report.freed_bytes))  # fmt: skip
@@ -148,7 +148,7 @@ def _sweep(storage: Storage, site_id: int, kept: list[str], before: float, dry_r
            report: GcReport) -> None:  # fmt: skip
     """Delete chunks no kept version uses and version folders no row points at, older than `before`."""
     versions = f"sites/{site_id}/versions"
-    root = blob_root(f"{versions}/x")
+    root = site_blobs(f"sites/{site_id}")
     used: set[str] = set()
     for location in kept:
         files = read_files(storage, location)

@@ -60,12 +60,21 @@ class StoreReport:
     new_bytes: int
 
 
+THUMBS = "thumbs"
+"""Prefix of the dashboard's thumbnails: `thumbs/<version location>/...` (deleted with the version)."""
+
+
+def site_blobs(site_folder: str) -> str:
+    """Where the chunks of the site stored under `site_folder` (`sites/<id>`) live."""
+    return f"{site_folder}/blobs"
+
+
 def blob_root(location: str) -> str:
     """`sites/<id>/blobs` for a version location `sites/<id>/versions/<name>`."""
     site, sep, _ = location.partition("/versions/")
     if not sep:
         raise ValueError(f"not a version location: {location!r}")
-    return f"{site}/blobs"
+    return site_blobs(site)
 
 
 def blob_key(root: str, digest: str) -> str:
@@ -187,38 +196,60 @@ def store_version(storage: Storage, local: Path, location: str, base: dict[str, 
     return report
 
 
+@dataclass
+class StoredVersion:
+    """One version's files, its file list read once (None: a version stored as a plain folder)."""
+
+    storage: Storage
+    location: str
+    files: dict[str, Any] | None
+
+    @classmethod
+    def open(cls, storage: Storage, location: str) -> StoredVersion:
+        return cls(storage, location, read_files(storage, location))
+
+    def listing(self) -> dict[str, int]:
+        """{path: size} of the version's files."""
+        if self.files is None:
+            return {
+                rel: self.storage.size(f"{self.location}/{rel}") for rel in self.storage.list(self.location)
+            }
+        return {rel: int(entry["size"]) for rel, entry in self.files.items()}
+
+    def iter_file(self, rel: str) -> Iterator[bytes]:
+        """A file's bytes in chunks (never the whole file in memory). KeyError when absent."""
+        if self.files is None:
+            key = f"{self.location}/{rel}"
+            if not self.storage.exists(key):
+                raise KeyError(rel)
+            yield from self.storage.iter_bytes(key)
+            return
+        root = blob_root(self.location)
+        for digest, _ in self.files[rel]["chunks"]:
+            yield self.storage.read_bytes(blob_key(root, digest))
+
+
 def listing(storage: Storage, location: str) -> dict[str, int]:
     """{path: size} of the version's files (either layout)."""
-    files = read_files(storage, location)
-    if files is None:
-        return {rel: storage.size(f"{location}/{rel}") for rel in storage.list(location)}
-    return {rel: int(entry["size"]) for rel, entry in files.items()}
+    return StoredVersion.open(storage, location).listing()
 
 
 def iter_file(storage: Storage, location: str, rel: str) -> Iterator[bytes]:
     """A version file's bytes in chunks (never the whole file in memory). KeyError when absent."""
-    files = read_files(storage, location)
-    if files is None:
-        key = f"{location}/{rel}"
-        if not storage.exists(key):
-            raise KeyError(rel)
-        yield from storage.iter_bytes(key)
-        return
-    root = blob_root(location)
-    for digest, _ in files[rel]["chunks"]:
-        yield storage.read_bytes(blob_key(root, digest))
+    return StoredVersion.open(storage, location).iter_file(rel)
 
 
 def materialize(storage: Storage, location: str, folder: Path) -> Path:
     """Write the version's bundle into `folder` (created; atomically renamed into place)."""
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
+    version = StoredVersion.open(storage, location)
     try:
-        for rel in listing(storage, location):
+        for rel in version.listing():
             target = tmp / rel
             target.parent.mkdir(parents=True, exist_ok=True)
             with open(target, "wb") as out:
-                for piece in iter_file(storage, location, rel):
+                for piece in version.iter_file(rel):
                     out.write(piece)
         os.replace(tmp, folder)
     except OSError:

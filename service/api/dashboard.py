@@ -46,6 +46,7 @@ from service.db.models import Job, SceneVersion, Site
 from service.images import ADDITION_RGB, REMOVAL_RGB, overlay
 from service.logs import log_event
 from service.security import Principal
+from service.versionstore import THUMBS
 
 log = logging.getLogger("scar3d.dashboard")
 
@@ -335,7 +336,7 @@ def _overlay_png(state: AppState, job: Job, name: str) -> bytes:
 
 def _thumbnail_key(version: SceneVersion) -> str:
     """Storage key of a version's thumbnail: outside the version's folder (its bundle.zip stays as it is)."""
-    return f"thumbs/{version.location}/first-camera-w{CONFIG.thumb_width}.png"
+    return f"{THUMBS}/{version.location}/first-camera-w{CONFIG.thumb_width}.png"
 
 
 def _thumbnail_png(state: AppState, version: SceneVersion) -> bytes:

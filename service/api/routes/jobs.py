@@ -12,11 +12,11 @@ from typing import Annotated, Any, Literal
 from urllib.parse import quote
 
 from fastapi import APIRouter, Query, Request, Response
-from fastapi.responses import FileResponse, StreamingResponse
 
 from service.api.deps import ReadJob, ReadSite, SessionDep, StateDep, WriteJob, get_principal, readable_job
 from service.api.errors import ApiError
 from service.api.present import job_public
+from service.api.responses import stored_file
 from service.api.schemas import JobPublic
 from service.db import crud
 from service.db.models import Job
@@ -172,12 +172,7 @@ def recording(
     key = f"{_require_result(job)}/recording.rrd"
     if not state.storage.exists(key):
         raise ApiError(404, "no-recording", f"job {job.public_id} has no recording (recordings were off)")
-    local = state.storage.local_path(key)
-    if local is not None:
-        return FileResponse(local, media_type="application/octet-stream", headers=CORS)
-    return StreamingResponse(
-        state.storage.iter_bytes(key), media_type="application/octet-stream", headers=CORS
-    )
+    return stored_file(state.storage, key, "application/octet-stream", CORS)
 
 
 @router.get("/jobs/{job_id}/views/{name}/{kind}.png", response_class=Response,
@@ -190,7 +185,4 @@ def view_image(job: ReadJob, state: StateDep, name: str, kind: MaskKind) -> Resp
     if not VIEW_NAME.match(name) or name in (".", "..") or not state.storage.exists(key):
         raise ApiError(404, "view-not-found", f"job {job.public_id} has no {kind} image for view {name!r}; "
                        "GET .../result lists the views")  # fmt: skip
-    local = state.storage.local_path(key)
-    if local is not None:
-        return FileResponse(local, media_type="image/png")
-    return StreamingResponse(state.storage.iter_bytes(key), media_type="image/png")
+    return stored_file(state.storage, key, "image/png")

@@ -13,6 +13,7 @@ from service.api.errors import ApiError
 from service.api.present import site_public
 from service.api.schemas import ChangePublic, Retention, SiteCreate, SitePublic
 from service.db import crud
+from service.jobs.runner import CHANGE_FIELDS
 
 router = APIRouter(prefix="/sites", tags=["sites"])
 
@@ -58,7 +59,6 @@ def reset_retention(site: ReadSite, db: SessionDep, _: AdminDep) -> SitePublic:
     return site_public(db, site)
 
 
-CHANGE_FIELDS = ("id", "label", "box_min", "box_max", "views")
 MAX_VERSION = 2**31 - 1
 """Largest version number (the database column is a 32-bit integer)."""
 

@@ -7,16 +7,17 @@ import re
 from typing import Annotated
 
 from fastapi import APIRouter, Header, Query, Request, Response
-from fastapi.responses import FileResponse, StreamingResponse
+from fastapi.responses import StreamingResponse
 
 from service.api.deps import ReadSite, SessionDep, StateDep, WriteSite
 from service.api.errors import ApiError
 from service.api.present import version_public
+from service.api.responses import stored_file
 from service.api.schemas import VersionPublic
 from service.bundles import loaded_bundle, zip_bundle
 from service.db import crud
 from service.db.models import SceneVersion, Site
-from service.versionstore import iter_file, listing, read_files
+from service.versionstore import StoredVersion
 
 router = APIRouter(prefix="/sites/{site}/versions", tags=["versions"])
 
@@ -75,16 +76,14 @@ def get_version(ref: VersionRef, site: ReadSite, db: SessionDep, response: Respo
 
 def _file(state: StateDep, version: SceneVersion, name: str, media: str, download: str) -> Response:
     headers = {"ETag": _etag(version), "Content-Disposition": f'attachment; filename="{download}"'}
-    if read_files(state.storage, version.location) is None:  # a version stored as a plain folder
-        local = state.storage.local_path(f"{version.location}/{name}")
-        if local is not None:
-            return FileResponse(local, media_type=media, headers=headers)
-    size = listing(state.storage, version.location).get(name)
+    stored = StoredVersion.open(state.storage, version.location)
+    if stored.files is None and state.storage.is_local:  # a version stored as a plain folder
+        return stored_file(state.storage, f"{version.location}/{name}", media, headers)
+    size = stored.listing().get(name)
     if size is None:
         raise ApiError(404, "file-not-found", f"version {version.number} has no {name}")
     headers["Content-Length"] = str(size)
-    return StreamingResponse(iter_file(state.storage, version.location, name), media_type=media,
-                             headers=headers)  # fmt: skip
+    return StreamingResponse(stored.iter_file(name), media_type=media, headers=headers)
 
 
 @router.get(
