@@ -36,6 +36,7 @@ BUNDLE_FORMAT_VERSION = 1
 SFM_FILES = ("cameras", "images", "points3D")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 FEATURE_INDEX = "features.npz"  # optional: descriptors of the model's 3D-point keypoints (sfm/index.py)
+FOLDS_DIR = "folds"  # optional sfm/folds/<version>.npz: views updates folded in (sfm/fold.py)
 
 
 class BundleError(Scar3dError):
@@ -112,17 +113,23 @@ def write_bundle(
     version: int = 1,
     parent: int | None = None,
     extra: dict[str, Any] | None = None,
+    added_files: dict[str, Path] | None = None,
 ) -> Bundle:
     """Write a complete bundle atomically and return it loaded.
 
-    `cameras` are named by image file names inside `images_dir`; only those images are copied.
+    `cameras` are named by image file names inside `images_dir`; only those images are copied,
+    except those `added_files` gives ({path inside the bundle: source file}, e.g. a new view's
+    photo as `images/<name>` or a fold as `sfm/folds/<file>`).
     Raises BundleError if an image or the SfM model is missing, or `out` already exists.
     """
     out = Path(out)
     if out.exists():
         raise BundleError(f"{out} already exists; choose a new folder or remove it first")
     images_dir, sfm_dir = Path(images_dir), Path(sfm_dir)
-    missing = [c.name for c in cameras if not (images_dir / c.name).is_file()]
+    added = dict(added_files or {})
+    missing = [
+        c.name for c in cameras if f"images/{c.name}" not in added and not (images_dir / c.name).is_file()
+    ]
     if missing:
         raise BundleError(
             f"{len(missing)} images named in the cameras are not in {images_dir}, e.g. {missing[:3]}"
@@ -133,10 +140,18 @@ def write_bundle(
         (tmp / "cameras.json").write_text(json.dumps([c.to_dict() for c in cameras], indent=1))
         (tmp / "sfm").mkdir()
         for f in sfm_files:
-            shutil.copy2(f, tmp / "sfm" / f.name)
+            (tmp / "sfm" / f.relative_to(sfm_dir)).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(f, tmp / "sfm" / f.relative_to(sfm_dir))
         (tmp / "images").mkdir()
         for cam in cameras:
-            shutil.copy2(images_dir / cam.name, tmp / "images" / cam.name)
+            if f"images/{cam.name}" not in added:
+                shutil.copy2(images_dir / cam.name, tmp / "images" / cam.name)
+        for rel, source in added.items():
+            if Path(rel).is_absolute() or ".." in Path(rel).parts:
+                raise BundleError(f"{rel}: not a path inside the bundle")
+            target = tmp / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, target)
         files = {str(p.relative_to(tmp)): sha256_file(p) for p in sorted(tmp.rglob("*")) if p.is_file()}
         manifest = {
             "format": BUNDLE_FORMAT,
@@ -155,12 +170,13 @@ def write_bundle(
 
 def _sfm_files(sfm_dir: Path) -> list[Path]:
     """The model's files: cameras, images, points3D (and COLMAP 3.12+'s rigs, frames) of one format,
-    and the feature index when there is one."""
+    the feature index when there is one and the folds of earlier updates (`folds/*.npz`)."""
     for suffix in (".bin", ".txt"):
         files = [sfm_dir / f"{name}{suffix}" for name in SFM_FILES]
         if all(f.is_file() for f in files):
             extra = [sfm_dir / f"{name}{suffix}" for name in ("rigs", "frames")] + [sfm_dir / FEATURE_INDEX]
-            return files + [f for f in extra if f.is_file()]
+            folds = sorted((sfm_dir / FOLDS_DIR).glob("*.npz"))
+            return files + [f for f in extra if f.is_file()] + folds
     raise BundleError(
         f"{sfm_dir} is not a COLMAP model: expected cameras, images and points3D as .bin or .txt files"
     )

@@ -39,6 +39,9 @@ class FeatureIndexConfig:
     """A recomputed keypoint is tied to a model keypoint this close (pixels)."""
     retrieval_features: int = 512
     """Descriptors per baseline image kept for retrieval (the largest-scale ones)."""
+    max_folded_views: int = 240
+    """Registration uses the newest this many views folded in by updates (`sfm/fold.py`; older
+    folds keep their points, their views stop being matched: bounds what a long-lived site loads)."""
 
 
 @dataclass
@@ -139,7 +142,11 @@ def bundle_key(manifest: dict[str, object], config: FeatureIndexConfig) -> str:
     """Cache key of a bundle's index: the hashes of its SfM files and images, and the settings."""
     files = manifest.get("files", {})
     assert isinstance(files, dict)
-    relevant = {k: v for k, v in sorted(files.items()) if k.startswith(("sfm/", "images/"))}
+    relevant = {
+        k: v
+        for k, v in sorted(files.items())
+        if k.startswith(("sfm/", "images/")) and not k.startswith("sfm/folds/")
+    }
     text = json.dumps([relevant, asdict(config)], sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:32]
 

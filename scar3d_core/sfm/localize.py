@@ -29,7 +29,8 @@ from scar3d_core.scene.bundle import FEATURE_INDEX, Bundle, load_bundle
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image
 from scar3d_core.sfm.features import MatchConfig, SiftExtractor, count_matches, match
-from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig, load_or_build_index
+from scar3d_core.sfm.fold import registration_index
+from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig
 from scar3d_core.sfm.refine import RefineConfig, RefineResult, refine_pose, resize
 
 Progress = Callable[[str, float], None]
@@ -157,7 +158,7 @@ def localize(
     base = bundle if isinstance(bundle, Bundle) else load_bundle(bundle)
     items = list(images.items()) if isinstance(images, Mapping) else [(Path(p).name, p) for p in images]
     report("feature index", 0.0)
-    index = load_or_build_index(
+    index = registration_index(
         base.root, base.manifest, cfg.index, cfg.cache_dir,
         lambda k, n: report(f"feature index: image {k}/{n}", 0.2 * k / n),
     )  # fmt: skip

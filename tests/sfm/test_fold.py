@@ -1,0 +1,160 @@
+"""Folding a batch's registered views into the registration model (re-baselining, sfm/fold.py)."""
+
+import math
+import shutil
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from scar3d_core.detect.reference import surface_depth
+from scar3d_core.render import rasterize
+from scar3d_core.scene.bundle import FOLDS_DIR, load_bundle
+from scar3d_core.scene.camera import Camera, look_at
+from scar3d_core.scene.imageio import load_image, save_image
+from scar3d_core.sfm.fold import (
+    Fold,
+    FoldView,
+    apply_folds,
+    fold_batch,
+    fold_file_name,
+    load_folds,
+    points_in_boxes,
+    registration_index,
+    triangulate_pairs,
+)
+from scar3d_core.sfm.index import FeatureIndex
+from scar3d_core.sfm.localize import localize
+from tests.conftest import SyntheticSite
+
+
+def _camera(eye: list[float], name: str) -> Camera:
+    pose = look_at(torch.tensor(eye, dtype=torch.float64), torch.zeros(3, dtype=torch.float64))
+    return Camera(320, 240, 250.0, 250.0, 160.0, 120.0, pose, name)
+
+
+def test_triangulation_recovers_points_seen_by_two_cameras() -> None:
+    a, b = _camera([0.0, -0.5, -4.0], "a"), _camera([1.5, -0.4, -3.5], "b")
+    points = np.random.default_rng(0).uniform(-1, 1, (50, 3))
+    xy_a = a.project(torch.from_numpy(points))[0].numpy()
+    xy_b = b.project(torch.from_numpy(points))[0].numpy()
+    assert np.abs(triangulate_pairs(a, b, xy_a, xy_b) - points).max() < 1e-8
+
+
+def test_points_inside_grown_boxes() -> None:
+    points = np.array([[0.5, 0.5, 0.5], [1.05, 0.5, 0.5], [1.5, 0.5, 0.5], [-0.2, 0.0, 0.0]])
+    box = np.array([[[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]])
+    assert points_in_boxes(points, box, 0.0).tolist() == [True, False, False, False]
+    assert points_in_boxes(points, box, 0.1).tolist() == [True, True, False, False]
+    assert points_in_boxes(points, np.zeros((0, 2, 3)), 0.1).tolist() == [False] * 4
+
+
+def _index() -> FeatureIndex:
+    rng = np.random.default_rng(1)
+    desc = [rng.normal(size=(4, 128)).astype(np.float32) for _ in range(2)]
+    desc = [d / np.linalg.norm(d, axis=1, keepdims=True) for d in desc]
+    cams = [_camera([0.0, 0.0, -4.0], "b0.png"), _camera([1.0, 0.0, -4.0], "b1.png")]
+    return FeatureIndex(["b0.png", "b1.png"], cams, desc, [np.array([0, 1, 2, 3]), np.array([2, 3, 4, 5])],
+                        rng.normal(size=(6, 3)), np.zeros((2, 8, 128), np.float32))  # fmt: skip
+
+
+def _fold(version: int, rows: list[int], new: int, dropped: list[int]) -> Fold:
+    rng = np.random.default_rng(version)
+    desc = np.abs(rng.normal(size=(len(rows), 128))).astype(np.float32)  # SIFT: non-negative
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+    box = {"label": "removal", "box_min": [0.0, 0.0, 0.0], "box_max": [1.0, 1.0, 1.0]}
+    return Fold(version, [f"v{version}_a.png"], [_camera([0.0, 1.0, -4.0], f"v{version}_a.png")], [desc],
+                [np.array(rows, np.int64)], rng.normal(size=(new, 3)), np.array(dropped, np.int64),
+                np.array([[len(rows) - 1, 0] + [-1] * 6], np.int32), [box])  # fmt: skip
+
+
+def test_folds_round_trip_and_apply_in_order(tmp_path: Path) -> None:
+    first, second = _fold(2, [0, 6, 7], 2, [1]), _fold(3, [2, 8], 1, [2])
+    for fold in (first, second):
+        fold.save(tmp_path / FOLDS_DIR / fold_file_name(fold.version))
+    loaded = load_folds(tmp_path)
+    assert [f.version for f in loaded] == [2, 3] and loaded[0].changes == first.changes
+    assert np.allclose(loaded[0].descriptors[0], first.descriptors[0], atol=0.01)
+    assert loaded[1].cameras[0].to_dict() == second.cameras[0].to_dict()
+
+    index = apply_folds(_index(), loaded)
+    assert index.names == ["b0.png", "b1.png", "v2_a.png", "v3_a.png"]
+    assert len(index.points) == 6 + 2 + 1
+    assert np.array_equal(index.points[6:8], first.new_points)
+    # Rows 1 and 2 are inside removed objects: their observations are gone from every view.
+    assert [r.tolist() for r in index.point_rows] == [[0, 3], [3, 4, 5], [0, 6, 7], [8]]
+    assert [len(d) for d in index.descriptors] == [2, 3, 3, 1] and index.retrieval.shape == (4, 8, 128)
+    # A fold's retrieval rows are its largest-scale descriptors, stored as their rows.
+    assert np.array_equal(index.retrieval[2, :2], loaded[0].descriptors[0][[2, 0]])
+    assert not index.retrieval[2, 2:].any()
+    newest = apply_folds(_index(), loaded, max_views=1)  # views capped, points kept
+    assert newest.names == ["b0.png", "b1.png", "v3_a.png"] and len(newest.points) == 9
+    with pytest.raises(Exception, match="not a readable fold file"):
+        (tmp_path / "bad.npz").write_bytes(b"not a zip")
+        Fold.load(tmp_path / "bad.npz")
+
+
+@pytest.mark.slow
+def test_a_folded_batch_adds_surface_points_and_keeps_registration(
+    synthetic_site: SyntheticSite, tmp_path: Path
+) -> None:
+    """Three post views folded in: points in the removed box dropped, new points triangulated on the
+    scene's surfaces, and the fourth view registers against the folded model as accurately."""
+    bundle = synthetic_site.bundle
+    post = {p.name: p for p in synthetic_site.post_images}
+    names = sorted(post)
+    held = names[-1]
+    before = localize(bundle, {held: post[held]})[0]
+    assert before.registered, before.reason
+
+    regs = localize(bundle, {n: post[n] for n in names[:-1]})
+    assert all(r.registered for r in regs), [r.reason for r in regs]
+    views = [FoldView(f"v2_{r.name}", replace(r.camera, name=f"v2_{r.name}"), load_image(post[r.name]))
+             for r in regs if r.camera is not None]  # fmt: skip
+    index = registration_index(bundle.root, bundle.manifest)
+    lo, hi = np.quantile(index.points, [0.45, 0.55], axis=0)  # a box around the middle of the scene
+    box = {"label": "removal", "box_min": lo.tolist(), "box_max": hi.tolist()}
+    fold = fold_batch(index, views, 2, [box])
+    # Points in the removed box are dropped; new points reproject onto their keypoints in every view.
+    assert len(fold.dropped_rows) and points_in_boxes(index.points[fold.dropped_rows], np.array(
+        [[box["box_min"], box["box_max"]]]), 0.1).all()  # fmt: skip
+    assert len(fold.new_points) > 50, len(fold.new_points)
+    for k, view in enumerate(views):
+        rows = fold.point_rows[k]
+        assert not np.isin(rows, fold.dropped_rows).any()
+        fresh = rows >= len(index.points)
+        assert fresh.any() and (~fresh).sum() > 100, (fresh.sum(), (~fresh).sum())
+        _, z = view.camera.project(torch.from_numpy(fold.new_points[rows[fresh] - len(index.points)]))
+        assert bool((z > 0).all())
+
+    # A bundle with the fold (the photos stored beside the baseline's, as an update stores them).
+    root = tmp_path / "folded"
+    shutil.copytree(bundle.root, root)
+    fold.save(root / "sfm" / FOLDS_DIR / fold_file_name(2))
+    for view in views:
+        save_image(root / "images" / view.name, view.photo)
+    folded = load_bundle(root)
+    assert registration_index(folded.root, folded.manifest).names == index.names + [v.name for v in views]
+    after = localize(folded, {held: post[held]})[0]
+    assert after.registered, after.reason
+    # Registering the held-out photo against the folded model is as accurate as before (its matches
+    # now include the folded views).
+    assert after.num_inliers >= 0.9 * before.num_inliers, (before.num_inliers, after.num_inliers)
+    assert any(n.startswith("v2_") for n in after.neighbors), after.neighbors
+    assert after.camera is not None and before.camera is not None
+    moved = float((after.camera.center - before.camera.center).norm())
+    extent = float(np.linalg.norm(index.points.max(0) - index.points.min(0)))
+    rot = after.camera.rotation.T @ before.camera.rotation
+    angle = math.degrees(math.acos(max(-1.0, min(1.0, (float(torch.trace(rot)) - 1) / 2))))
+    assert moved < 0.01 * extent and angle < 0.5, (moved, angle)
+    # The triangulated points lie on the scene's surfaces: seen from the held-out view, at the depth
+    # the baseline renders there.
+    with torch.no_grad():
+        depth = surface_depth(rasterize(bundle.model, before.camera))
+    uv, z = before.camera.project(torch.from_numpy(fold.new_points))
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < 320) & (uv[:, 1] >= 0) & (uv[:, 1] < 240)
+    assert int(inside.sum()) > 30, int(inside.sum())
+    at = depth[uv[inside, 1].long(), uv[inside, 0].long()].double()
+    assert float(((z[inside] - at).abs() / at).median()) < 0.05
