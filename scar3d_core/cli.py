@@ -443,17 +443,22 @@ def update(
         int, typer.Option(min=0, help="Optimisation steps of the new Gaussians (UpdateConfig.iterations).")
     ] = 300,
     max_seconds: Annotated[float | None, typer.Option(help="Stop fitting after this many seconds.")] = None,
+    fold: Annotated[
+        bool,
+        typer.Option(help="Fold the batch's views into the registration model (FoldConfig.enabled)."),
+    ] = True,
 ) -> None:
     """Update the scene only where it changed and write it as the next version (parent: BUNDLE)."""
     from dataclasses import replace
 
     from scar3d_core.pipeline import update_bundle
+    from scar3d_core.sfm.fold import FoldConfig
     from scar3d_core.update import UpdateConfig
 
     cfg = replace(UpdateConfig(), iterations=iterations, max_seconds=max_seconds)
     bar = _Bar("update")
     try:
-        done, new = update_bundle(bundle, result, out, cfg, progress=bar)
+        done, new = update_bundle(bundle, result, out, cfg, progress=bar, fold=FoldConfig(enabled=fold))
     except (Scar3dError, ValueError) as exc:
         bar.close()
         raise _fail(exc) from exc
@@ -461,6 +466,43 @@ def update(
     timing = ", ".join(f"{k} {v:.1f} s" for k, v in done.seconds.items())
     typer.echo(f"removed {done.removed} Gaussians, added {done.added} (of {done.seeded} seeded) in "
                f"{done.iterations} steps; {timing}; wrote version {new.version} to {out}")  # fmt: skip
+    folded = new.manifest.get("update", {}).get("fold")
+    if folded:
+        typer.echo(f"folded {folded['views']} views into the registration model: {folded['new_points']} new "
+                   f"points, {folded['dropped_points']} dropped")  # fmt: skip
+
+
+@app.command()
+def refit(
+    bundle: Annotated[Path, typer.Argument(help="The scene version to re-fit (a site's latest).")],
+    out: Annotated[Path, typer.Option(help="Folder of the new scene version to create.")],
+    iterations: Annotated[
+        int | None, typer.Option(min=1, help="Optimisation steps (default: RefitConfig.train.iterations).")
+    ] = None,
+    max_seconds: Annotated[float | None, typer.Option(help="Stop training after this many seconds.")] = None,
+) -> None:
+    """Re-fit the whole 3DGS from all the site's current photos (baseline and folded batches, each
+    without the regions later changes made stale) and write it as the next version."""
+    from dataclasses import replace
+
+    from scar3d_core.pipeline import refit_bundle
+    from scar3d_core.train.refit import RefitConfig
+
+    base = RefitConfig()
+    train = replace(base.train, iterations=iterations or base.train.iterations, max_seconds=max_seconds)
+    cfg = replace(base, train=train)
+    bar = _Bar("refit")
+    try:
+        new, rep = refit_bundle(bundle, out, cfg, progress=bar)
+    except (Scar3dError, ValueError) as exc:
+        bar.close()
+        raise _fail(exc) from exc
+    bar.close()
+    stale = rep["stale_fraction"]
+    assert isinstance(stale, float)
+    typer.echo(f"re-fitted from {rep['photos']} photos ({rep['folded_photos']} from batches; {stale:.1%} of "
+               f"their pixels stale, left out) in {rep['train_seconds']} s: {rep['gaussians']} Gaussians; "
+               f"wrote version {new.version} to {out}")  # fmt: skip
 
 
 @app.command("eval")

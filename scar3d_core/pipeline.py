@@ -20,16 +20,33 @@ from scar3d_core.detect.result import read_result, write_result
 from scar3d_core.errors import Scar3dError
 from scar3d_core.eval.metrics import psnr, ssim
 from scar3d_core.render import rasterize
-from scar3d_core.scene.bundle import FEATURE_INDEX, IMAGE_SUFFIXES, Bundle, load_bundle, write_bundle
+from scar3d_core.scene.bundle import (
+    FEATURE_INDEX,
+    FOLDS_DIR,
+    IMAGE_SUFFIXES,
+    Bundle,
+    load_bundle,
+    write_bundle,
+)
 from scar3d_core.scene.camera import Camera
-from scar3d_core.scene.imageio import load_image
+from scar3d_core.scene.imageio import load_image, save_image
 from scar3d_core.scene.ply import read_ply
 from scar3d_core.sfm.align import centre_displacement_px, relative_rotation_deg, umeyama
+from scar3d_core.sfm.fold import (
+    FoldConfig,
+    FoldView,
+    fold_batch,
+    fold_file_name,
+    load_folds,
+    registration_index,
+)
 from scar3d_core.sfm.index import FeatureIndexConfig, build_index
 from scar3d_core.sfm.localize import LocalizeConfig, Registration, localize
 from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.sfm.reconstruct import SfmConfig, reconstruct
+from scar3d_core.sfm.refine import resize
 from scar3d_core.train.baseline import TrainConfig, train_baseline
+from scar3d_core.train.refit import Change, RefitConfig, current_masks
 from scar3d_core.update import UpdateConfig, UpdateResult, UpdateView, update_scene
 from scar3d_core.viz import RecordingConfig, write_recording
 
@@ -64,6 +81,10 @@ class PipelineConfig:
     """Change detection on the registered photos."""
     update: UpdateConfig = field(default_factory=UpdateConfig)
     """The local scene update that makes the next version."""
+    fold: FoldConfig = field(default_factory=FoldConfig)
+    """Folding each updated batch's views into the registration model (re-baselining)."""
+    refit: RefitConfig = field(default_factory=RefitConfig)
+    """A full re-fit of the 3DGS from all current photos (`scar3d refit`, `POST /v1/sites/{s}/refit`)."""
     recording: RecordingConfig = field(default_factory=RecordingConfig)
     """The rerun recording written with each change result."""
 
@@ -304,11 +325,17 @@ def update_bundle(
     out: str | Path,
     config: UpdateConfig | None = None,
     progress: Progress | None = None,
+    fold: FoldConfig | None = None,
+    index: FeatureIndexConfig | None = None,
 ) -> tuple[UpdateResult, Bundle]:
     """Update a scene version with a change result: write version n + 1 (parent n) to `out`.
 
-    The new bundle carries the baseline's images/ and sfm/ over (later batches register against
-    the same model) and records the batch's registered views in its manifest (`update`).
+    The new bundle carries the baseline's images/ and sfm/ over and records the batch's
+    registered views in its manifest (`update`). With `fold` enabled (the default) the views also
+    join the bundle: their photos in images/ (named `v<n+1>_<name>`) and cameras.json, their
+    features and newly triangulated points in the registration model (`sfm/folds/`, built with
+    `index`, the localization's index settings), so later batches register against the scene as
+    it is now.
     Raises Scar3dError when the result was computed against another version.
     """
     if Path(out).exists():
@@ -326,13 +353,140 @@ def update_bundle(
     views = [UpdateView(cam, photo, add, rem) for cam, photo, add, rem in result.views()]
     if not views:
         raise Scar3dError(f"{result_dir} holds no registered view with its photo; nothing to update from")
-    update = update_scene(model, views, result.removed, config, progress)
-    record = {"update": {"result": str(result_dir), **update.to_dict(),
-                         "views": [v.camera.to_dict() | {"name": v.camera.name} for v in views]}}  # fmt: skip
-    new = write_bundle(out, update.model, bundle.cameras, bundle.sfm_dir, bundle.root / "images",
-                       site=str(bundle.manifest.get("site", "site")), version=bundle.version + 1,
-                       parent=bundle.version, extra=record)  # fmt: skip
+    report = progress or (lambda stage, fraction: None)
+    update = update_scene(model, views, result.removed, config, lambda s, f: report(s, 0.9 * f))
+    record: dict[str, Any] = {
+        "result": str(result_dir),
+        **update.to_dict(),
+        "views": [v.camera.to_dict() | {"name": v.camera.name} for v in views],
+    }
+    version = bundle.version + 1
+    with tempfile.TemporaryDirectory(prefix="scar3d_fold_") as tmp:
+        cameras, added = list(bundle.cameras), dict[str, Path]()
+        if (fold or FoldConfig()).enabled:
+            report("folding the views into the registration model", 0.9)
+            folded, added, record["fold"] = _fold_views(bundle, views, result.doc.get("objects", []), version,
+                                                        fold or FoldConfig(), index or FeatureIndexConfig(),
+                                                        Path(tmp))  # fmt: skip
+            cameras += folded
+        new = write_bundle(out, update.model, cameras, bundle.sfm_dir, bundle.root / "images",
+                           site=str(bundle.manifest.get("site", "site")), version=version,
+                           parent=bundle.version, extra={"update": record}, added_files=added)  # fmt: skip
+    report("done", 1.0)
     return update, new
+
+
+def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str, Any]], version: int,
+                cfg: FoldConfig, index_cfg: FeatureIndexConfig,
+                tmp: Path) -> tuple[list[Camera], dict[str, Path], dict[str, Any]]:  # fmt: skip
+    """The batch's views as bundle cameras, the files they add (photos, the fold) and a record."""
+    fold_views = []
+    width = max(c.width for c in bundle.cameras)
+    for v in views:  # stored at the baseline's working resolution, as PNG
+        name = f"v{version}_{Path(v.camera.name).stem}.png"
+        camera, photo = replace(v.camera, name=name), v.photo
+        if camera.width > width:
+            camera = camera.scaled(width, max(1, round(camera.height * width / camera.width)))
+            photo = resize(photo, camera.width, camera.height)
+        fold_views.append(FoldView(name, camera, photo))
+    index = registration_index(bundle.root, bundle.manifest, index_cfg)
+    fold = fold_batch(
+        index, fold_views, version, objects, cfg, index_cfg.features, index_cfg.retrieval_features
+    )
+    added: dict[str, Path] = {}
+    for view in fold_views:
+        save_image(tmp / view.name, view.photo)
+        added[f"images/{view.name}"] = tmp / view.name
+    fold.save(tmp / fold_file_name(version))
+    added[f"sfm/{FOLDS_DIR}/{fold_file_name(version)}"] = tmp / fold_file_name(version)
+    observations = sum(len(r) for r in fold.point_rows)
+    known = sum(int((r < len(index.points)).sum()) for r in fold.point_rows)
+    record = {"views": len(fold_views), "observations": observations, "tied_to_known_points": known,
+              "new_points": len(fold.new_points), "dropped_points": len(fold.dropped_rows)}  # fmt: skip
+    return [v.camera for v in fold_views], added, record
+
+
+def refit_bundle(
+    bundle_dir: str | Path,
+    out: str | Path,
+    config: RefitConfig | None = None,
+    index: FeatureIndexConfig | None = None,
+    progress: Progress | None = None,
+) -> tuple[Bundle, dict[str, object]]:
+    """Re-fit the 3DGS from all the bundle's photos (the baseline's and every folded batch's), each
+    without its stale regions (`scar3d_core.train.refit`), from the registration model's points;
+    write it as version n + 1 (parent n) to `out`, with images/, cameras and sfm/ carried over.
+
+    Returns the bundle and a report (photos used, stale fraction, training).
+    """
+    cfg = config or RefitConfig()
+    report = progress or (lambda stage, fraction: None)
+    if Path(out).exists():
+        raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
+    bundle = load_bundle(bundle_dir)
+    folds = load_folds(bundle.sfm_dir)
+    taken = {name: fold.version for fold in folds for name in fold.names}
+    changes = [Change(fold.version, tuple(c["box_min"]), tuple(c["box_max"]))  # type: ignore[arg-type]
+               for fold in folds for c in fold.changes if c.get("box_min") is not None]  # fmt: skip
+    cameras = list(bundle.cameras)
+    masks = current_masks(cameras, [taken.get(c.name, 0) for c in cameras], changes, cfg.box_margin)
+    use = [k for k, m in enumerate(masks) if float(m.float().mean()) >= cfg.min_current_fraction]
+    if not use:
+        raise Scar3dError(
+            f"{bundle_dir}: no photo has enough current pixels to re-fit from; upload a batch first"
+        )
+    report("refit: initial points from the registration model", 0.0)
+    points, colors = _live_points(bundle, index or FeatureIndexConfig())
+    images = [load_image(bundle.image_path(cameras[k].name)) for k in use]
+    result = train_baseline(
+        [cameras[k] for k in use], images, points, colors, cfg.train,
+        lambda i, n, loss: report(f"refit: iteration {i}/{n} loss {loss:.4f}", 0.05 + 0.9 * i / n),
+        masks=[masks[k] for k in use],
+    )  # fmt: skip
+    rep: dict[str, object] = {
+        "photos": len(use),
+        "photos_left_out": len(cameras) - len(use),
+        "folded_photos": sum(cameras[k].name in taken for k in use),
+        "stale_fraction": round(1.0 - float(torch.cat([masks[k].flatten() for k in use]).float().mean()), 4),
+        "changes": len(changes),
+        "initial_points": len(points),
+        "train_seconds": round(result.seconds, 1),
+        "iterations": result.iterations,
+        "gaussians": len(result.model),
+    }
+    report("refit: writing the bundle", 0.97)
+    new = write_bundle(out, result.model, cameras, bundle.sfm_dir, bundle.root / "images",
+                       site=str(bundle.manifest.get("site", "site")), version=bundle.version + 1,
+                       parent=bundle.version, extra={"refit": rep})  # fmt: skip
+    report("done", 1.0)
+    return new, rep
+
+
+def _live_points(bundle: Bundle, index_cfg: FeatureIndexConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """The registration model's points [P, 3] that some indexed photo still observes, with their mean
+    colour [P, 3] in those photos."""
+    index = registration_index(bundle.root, bundle.manifest, index_cfg)
+    sums = np.zeros((len(index.points), 3))
+    counts = np.zeros(len(index.points))
+    for name, camera, rows in zip(index.names, index.cameras, index.point_rows, strict=True):
+        path = bundle.image_path(name)
+        if not path.is_file() or not len(rows):
+            continue
+        photo = load_image(path)
+        cam = camera.scaled(photo.shape[1], photo.shape[0])
+        uv, z = cam.project(torch.from_numpy(index.points[rows]))
+        u = uv[:, 0].floor().long().clamp(0, cam.width - 1)
+        v = uv[:, 1].floor().long().clamp(0, cam.height - 1)
+        ok = (z > 0).numpy()
+        np.add.at(sums, rows[ok], photo[v, u].double().numpy()[ok])
+        np.add.at(counts, rows[ok], 1.0)
+    live = counts > 0
+    if not live.any():
+        raise Scar3dError(
+            f"{bundle.root}: its registration model has no observed points to start a re-fit from"
+        )
+    colors = sums[live] / counts[live, None]
+    return torch.from_numpy(index.points[live]), torch.from_numpy(colors).float()
 
 
 def _batch_files(images: str | Path | list[Path]) -> dict[str, Path]:

@@ -240,6 +240,23 @@ class _Trainer:
                             st[key].zero_()
 
 
+def _resize_mask(mask: Tensor, height: int, width: int) -> Tensor:
+    """A bool mask [H, W] at another size [height, width] (area average, then the majority)."""
+    small = torch.nn.functional.interpolate(mask[None, None].float(), size=(height, width), mode="area")
+    return small[0, 0] > 0.5
+
+
+def image_loss(image: Tensor, target: Tensor, lambda_dssim: float, mask: Tensor | None = None) -> Tensor:
+    """3DGS loss (1 - lambda) L1 + lambda (1 - SSIM) of a render against a photo [H, W, 3], over the
+    pixels of `mask` [H, W] bool (all when None; zero when the mask is empty)."""
+    l1 = (image - target).abs().mean(dim=2)
+    dssim = 1 - ssim_map(image, target)
+    per_pixel = (1 - lambda_dssim) * l1 + lambda_dssim * dssim  # [H, W]
+    if mask is None:
+        return per_pixel.mean()
+    return (per_pixel * mask).sum() / mask.sum().clamp_min(1)
+
+
 def _scene_extent(cameras: list[Camera]) -> float:
     centers = torch.stack([c.center.double() for c in cameras])
     return float(1.1 * (centers - centers.mean(0)).norm(dim=1).max().clamp_min(1e-3))
@@ -254,8 +271,11 @@ def train_baseline(
     progress: Progress | None = None,
     snapshot: Callable[[int, GaussianModel], None] | None = None,
     snapshot_every: int = 0,
+    masks: list[Tensor | None] | None = None,  # per image [H, W] bool: pixels the loss uses (None: all)
 ) -> TrainResult:
     """Optimise a 3DGS from SfM points to fit the images. Deterministic for a given seed.
+
+    `masks` leave pixels out of the loss (a re-fit's stale regions of older photos, `refit.py`).
 
     `snapshot(iteration, model)` is called every `snapshot_every` iterations (e.g. to evaluate);
     its time is not counted in the training time or the `max_seconds` budget.
@@ -263,6 +283,9 @@ def train_baseline(
     cfg = config or TrainConfig()
     if len(cameras) != len(images) or not cameras:
         raise ValueError("train_baseline needs one image per camera and at least one camera")
+    weights = list(masks) if masks is not None else [None] * len(images)
+    if len(weights) != len(images):
+        raise ValueError("train_baseline needs one mask (or None) per image")
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     if cfg.resolution_scale != 1.0:
@@ -275,6 +298,8 @@ def train_baseline(
             cams.append(cam.scaled(w, h))
             small = torch.nn.functional.interpolate(img.permute(2, 0, 1)[None], size=(h, w), mode="area")
             imgs.append(small[0].permute(1, 2, 0).contiguous())
+        weights = [None if m is None else _resize_mask(m, img.shape[0], img.shape[1])
+                   for m, img in zip(weights, imgs, strict=True)]  # fmt: skip
         cameras, images = cams, imgs
     extent = _scene_extent(cameras)
     trainer = _Trainer(init_from_points(points.float(), colors.float(), cfg, gen), extent, cfg)
@@ -299,8 +324,7 @@ def train_baseline(
                                   model.sh[:, : num_sh_bases(degree)])  # fmt: skip
         out = rasterize(model, cam, background=bg, config=raster)
         out.means2d.retain_grad()
-        l1 = (out.color - target).abs().mean()
-        loss = (1 - cfg.lambda_dssim) * l1 + cfg.lambda_dssim * (1 - ssim_map(out.color, target).mean())
+        loss = image_loss(out.color, target, cfg.lambda_dssim, weights[i])
         trainer.opt.zero_grad(set_to_none=True)
         loss.backward()
         trainer.sh_grad_scale()

@@ -187,6 +187,17 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     new = load_bundle(v2)
     assert new.version == bundle.version + 1 and new.manifest["parent"] == bundle.version
     assert len(new.manifest["update"]["views"]) == 4 and (v2 / "sfm" / "points3D.bin").is_file()
+    # Re-baselining: the batch's views joined the bundle (photos, cameras, the registration model).
+    fold = new.manifest["update"]["fold"]
+    assert fold["views"] == 4 and fold["tied_to_known_points"] > 100 and fold["new_points"] > 0, fold
+    assert (v2 / "sfm" / "folds" / "00000002.npz").is_file() and (v2 / "sfm" / "features.npz").is_file()
+    added = [c.name for c in new.cameras[len(bundle.cameras) :]]
+    assert added == [f"v2_{Path(v['name']).stem}.png" for v in doc["views"]], added
+    assert all((v2 / "images" / name).is_file() for name in added)
+    again_regs = localize(new, _post(scene))
+    assert all(r.registered for r in again_regs) and any(
+        n.startswith("v2_") for r in again_regs for n in r.neighbors
+    ), [(r.reason, r.neighbors) for r in again_regs]
     with np.load(out / "gaussians.npz") as arrays:
         removed = {int(i) for k in arrays.files for i in arrays[k]}
     keep = torch.tensor([i for i in range(len(bundle.model)) if i not in removed])
@@ -194,3 +205,18 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
         assert torch.equal(new.model.parameters()[name][: len(keep)], value), name
     stale = CliRunner().invoke(app, ["update", str(v2), str(out), "--out", str(tmp_path / "v3")])
     assert stale.exit_code == 2 and "computed against version 1" in stale.output
+
+    # A re-fit of version 2 from all its photos: the baseline's (stale where the batch found changes)
+    # and the batch's own.
+    v3 = tmp_path / "v3"
+    refit = CliRunner().invoke(app, ["refit", str(v2), "--out", str(v3), "--iterations", "30"])
+    assert refit.exit_code == 0, refit.output
+    third = load_bundle(v3)
+    rep = third.manifest["refit"]
+    assert third.version == 3 and third.manifest["parent"] == 2 and rep["iterations"] == 30
+    assert rep["photos"] + rep["photos_left_out"] == len(new.cameras) and rep["folded_photos"] == 4
+    assert (rep["stale_fraction"] > 0) == bool(doc["objects"]), rep
+    assert [c.name for c in third.cameras] == [c.name for c in new.cameras]
+    assert (v3 / "sfm" / "folds" / "00000002.npz").is_file()
+    again = CliRunner().invoke(app, ["refit", str(v2), "--out", str(v3)])
+    assert again.exit_code == 2 and "already exists" in again.output
