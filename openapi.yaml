@@ -127,6 +127,10 @@ paths:
               operationId: upload_batch_v1_sites__site__batches_post
               parameters:
                 site: $response.body#/name
+            refit_v1_sites__site__refit_post:
+              operationId: refit_v1_sites__site__refit_post
+              parameters:
+                site: $response.body#/name
             list_changes_v1_sites__site__changes_get:
               operationId: list_changes_v1_sites__site__changes_get
               parameters:
@@ -1401,6 +1405,119 @@ paths:
           multipart/form-data:
             schema:
               $ref: '#/components/schemas/Body_upload_batch_v1_sites__site__batches_post'
+      responses:
+        '202':
+          description: Successful Response
+          content:
+            application/json:
+              schema:
+                $ref: '#/components/schemas/JobPublic'
+          links:
+            get_job_v1_jobs__job_id__get:
+              operationId: get_job_v1_jobs__job_id__get
+              parameters:
+                job_id: $response.body#/id
+            cancel_job_v1_jobs__job_id__cancel_post:
+              operationId: cancel_job_v1_jobs__job_id__cancel_post
+              parameters:
+                job_id: $response.body#/id
+            retry_job_v1_jobs__job_id__retry_post:
+              operationId: retry_job_v1_jobs__job_id__retry_post
+              parameters:
+                job_id: $response.body#/id
+            job_result_v1_jobs__job_id__result_get:
+              operationId: job_result_v1_jobs__job_id__result_get
+              parameters:
+                job_id: $response.body#/id
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/sites/{site}/refit:
+    post:
+      tags:
+      - batches
+      summary: Refit
+      description: 'A job that re-fits the whole 3DGS from all the site''s current
+        photos (the baseline''s and every
+
+        batch''s, each without the regions later changes made stale) and commits it
+        as the next version.
+
+        For a chain of local updates that has drifted; it runs after the site''s queued
+        jobs.'
+      operationId: refit_v1_sites__site__refit_post
+      parameters:
+      - name: site
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Site
+      requestBody:
+        content:
+          application/json:
+            schema:
+              anyOf:
+              - $ref: '#/components/schemas/RefitRequest'
+              - type: 'null'
+              title: Request
       responses:
         '202':
           description: Successful Response
@@ -2949,6 +3066,27 @@ components:
       - created_at
       - revoked
       title: KeyPublic
+    RefitRequest:
+      properties:
+        iterations:
+          anyOf:
+          - type: integer
+            maximum: 100000.0
+            minimum: 1.0
+          - type: 'null'
+          title: Iterations
+          description: 'Optimisation steps (default: the service''s RefitConfig.train.iterations).'
+        webhook_url:
+          anyOf:
+          - type: string
+            maxLength: 2000
+          - type: 'null'
+          title: Webhook Url
+          description: POSTed the job when it ends.
+      additionalProperties: false
+      type: object
+      title: RefitRequest
+      description: A full re-fit of the site's 3DGS from all its current photos.
     Retention:
       properties:
         keep_last:

@@ -119,6 +119,13 @@ class Client:
                 files.append((field, (f"{field}.json", json.dumps(value).encode(), "application/json")))
         return self._upload(f"/v1/sites/{site}/batches", files, idempotency_key, webhook_url)
 
+    def refit(
+        self, site: str, iterations: int | None = None, webhook_url: str | None = None
+    ) -> dict[str, Any]:
+        """A job re-fitting the site's whole 3DGS from all its current photos (for a drifted chain)."""
+        body = {k: v for k, v in (("iterations", iterations), ("webhook_url", webhook_url)) if v is not None}
+        return self._json("POST", f"/v1/sites/{site}/refit", json=body)
+
     # Jobs
     def job(self, job_id: str) -> dict[str, Any]:
         return self._json("GET", f"/v1/jobs/{job_id}")

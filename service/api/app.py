@@ -82,6 +82,7 @@ LINKS: dict[tuple[str, str, str], dict[tuple[str, str], dict[str, str]]] = {
         ("get", "/v1/sites/{site}/jobs"): {"site": SITE},
         ("post", "/v1/sites/{site}/baseline"): {"site": SITE},
         ("post", "/v1/sites/{site}/batches"): {"site": SITE},
+        ("post", "/v1/sites/{site}/refit"): {"site": SITE},
         ("get", "/v1/sites/{site}/changes"): {"site": SITE},
         ("put", "/v1/sites/{site}/retention"): {"site": SITE},
     },
@@ -93,7 +94,12 @@ LINKS: dict[tuple[str, str, str], dict[tuple[str, str], dict[str, str]]] = {
             ("post", "/v1/jobs/{job_id}/retry"): {"job_id": JOB},
             ("get", "/v1/jobs/{job_id}/result"): {"job_id": JOB},
         }
-        for upload in ("/v1/sites/{site}/baseline", "/v1/sites/{site}/batches", "/v1/jobs/{job_id}/retry")
+        for upload in (
+            "/v1/sites/{site}/baseline",
+            "/v1/sites/{site}/batches",
+            "/v1/sites/{site}/refit",
+            "/v1/jobs/{job_id}/retry",
+        )  # fmt: skip
     },
     ("post", "/v1/jobs/{job_id}/cancel", "202"): {
         ("get", "/v1/jobs/{job_id}"): {"job_id": JOB},

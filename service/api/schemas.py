@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 SITE_NAME = r"^[a-z0-9][a-z0-9_-]{0,62}$"
 
@@ -115,6 +115,18 @@ class JobPublic(BaseModel):
     stage_seconds: dict[str, float]
     summary: dict[str, Any]
     links: dict[str, str]
+
+
+class RefitRequest(BaseModel):
+    """A full re-fit of the site's 3DGS from all its current photos."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    iterations: int | None = Field(
+        default=None, ge=1, le=100_000,
+        description="Optimisation steps (default: the service's RefitConfig.train.iterations).",
+    )  # fmt: skip
+    webhook_url: str | None = Field(default=None, max_length=2000, description="POSTed the job when it ends.")
 
 
 class Health(BaseModel):

@@ -190,7 +190,9 @@ def commit_version(
 
 STORED_RESULT = "stored_result"
 """Summary entry of a job whose change result an attempt stored completely: {key, base_version}."""
-KEPT_SUMMARY = ("retry_of",)
+JOB_OPTIONS = "options"
+"""Summary entry of the settings a job was submitted with (a re-fit's iterations)."""
+KEPT_SUMMARY = ("retry_of", JOB_OPTIONS)
 """Summary entries a job keeps when its attempt writes the final summary."""
 
 
@@ -235,6 +237,7 @@ def retry(db: Session, job: Job) -> Job:
     from service.db.crud import add_job
 
     again = add_job(db, job.site_id, job.kind, job.batch_id, job.webhook_url)
-    again.summary = {"retry_of": job.public_id}
+    options = (job.summary or {}).get(JOB_OPTIONS)
+    again.summary = {"retry_of": job.public_id, **({JOB_OPTIONS: options} if options else {})}
     job.summary = {**(job.summary or {}), "retried_as": again.public_id}
     return again

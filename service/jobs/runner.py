@@ -11,7 +11,7 @@ import threading
 import time
 import traceback
 from collections.abc import Callable
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from service.db.models import Batch, Job, SceneVersion, Site
 from service.db.session import make_engine, make_sessionmaker, transaction
 from service.faults import failpoint
 from service.jobs.queue import (
+    JOB_OPTIONS,
     STORED_RESULT,
     Claim,
     JobCancelled,
@@ -129,7 +130,7 @@ def run_claim(settings: Settings, claim: Claim) -> None:
             job = db.get(Job, claim.job_id)
             assert job is not None
             kind = job.kind
-        handler = {"build": _run_build, "import": _run_import, "batch": _run_batch}[kind]
+        handler = {"build": _run_build, "import": _run_import, "batch": _run_batch, "refit": _run_refit}[kind]
         handler(settings, factory, storage, claim, work, reporter)
         log.info(log_event("job_succeeded", job=claim.public_id))
     except JobCancelled:
@@ -379,10 +380,48 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
     summary = _result_summary(read_result(result_dir).doc, base.number)
     reporter("update: removing and re-fitting the changed regions", 0.6)
     update, _ = update_bundle(bundle_dir, result_dir, work / "bundle", cfg.update,
-                              progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f))  # fmt: skip
+                              progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f),
+                              fold=cfg.fold, index=cfg.localize.index)  # fmt: skip
     summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
     _commit_bundle(settings, factory, storage, claim, site, work / "bundle", base.number + 1, base.number,
                    summary, reporter, result_key, base.location)  # fmt: skip
+
+
+def _run_refit(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim, work: Path,
+               reporter: _Reporter) -> None:  # fmt: skip
+    """Re-fit the latest version's 3DGS from all the site's current photos; commit it as the next."""
+    from scar3d_core.errors import Scar3dError
+    from scar3d_core.pipeline import refit_bundle
+    from service.db.crud import latest_version
+
+    with transaction(factory) as db:
+        job = db.get(Job, claim.job_id)
+        assert job is not None
+        base = latest_version(db, job.site_id)
+        if base is None:
+            raise JobFailed("the site has no baseline yet; upload one first", "no-baseline")
+        job.base_version = base.number
+        options = dict((job.summary or {}).get(JOB_OPTIONS) or {})
+    cfg = settings.pipeline.refit
+    if options.get("iterations"):
+        cfg = replace(cfg, train=replace(cfg.train, iterations=int(options["iterations"])))
+    reporter("prepare: fetching the bundle", 0.0)
+    bundle_dir = bundle_folder(storage, base.location, work / "base")
+    try:
+        _, rep = refit_bundle(bundle_dir, work / "bundle", cfg, settings.pipeline.localize.index,
+                              progress=lambda s, f: reporter(s, 0.05 + 0.9 * f))  # fmt: skip
+    except Scar3dError as exc:
+        raise JobFailed(str(exc), "pipeline-error") from exc
+    _commit_bundle(settings, factory, storage, claim, _site(factory, job.site_id), work / "bundle",
+                   base.number + 1, base.number, {"refit": rep}, reporter,
+                   base_location=base.location)  # fmt: skip
+
+
+def _site(factory: sessionmaker[Session], site_id: int) -> Site:
+    with transaction(factory) as db:
+        site = db.get(Site, site_id)
+        assert site is not None
+        return site
 
 
 def _stored_result(job: Job, storage: Storage, base_version: int) -> str | None:

@@ -347,6 +347,22 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
     assert writer.get(f"/v1/jobs/{job_id}").json()["webhook"] == "delivered"
     _problem(writer.post(f"/v1/jobs/{job_id}/cancel"), 409, "job-finished")
 
+    # Version 2 holds the batch's photos and its fold of the registration model; a re-fit from all
+    # the site's photos commits version 3.
+    v2 = writer.get("/v1/sites/lab/versions/2").json()
+    assert v2["cameras"] == writer.get("/v1/sites/lab/versions/1").json()["cameras"] + 4
+    _problem(writer.post("/v1/sites/lab/refit", json={"iterations": 0}), 422, "validation-error")
+    _problem(_key(server, "lab", "read").post("/v1/sites/lab/refit"), 403, "forbidden")
+    with Client(server.url, writer.headers["Authorization"].split()[1]) as client:
+        done = client.wait(client.refit("lab", iterations=20)["id"])
+    assert done["state"] == "succeeded" and done["kind"] == "refit", done
+    assert (done["base_version"], done["result_version"]) == (2, 3), done
+    rep = done["summary"]["refit"]
+    assert rep["photos"] + rep["photos_left_out"] == v2["cameras"] and rep["folded_photos"] == 4, rep
+    assert rep["iterations"] == 20 and done["summary"]["options"] == {"iterations": 20}
+    v3 = writer.get("/v1/sites/lab/versions/latest").json()
+    assert (v3["number"], v3["parent"], v3["cameras"]) == (3, 2, v2["cameras"])
+
 
 def test_cancel_a_job_and_other_sites_cannot_see_it(server: Server, imported: dict[str, object],
                                                     synthetic_site: SyntheticSite) -> None:  # fmt: skip

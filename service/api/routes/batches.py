@@ -15,10 +15,11 @@ from starlette.concurrency import run_in_threadpool
 from service.api.deps import AppState, SessionDep, StateDep, WriteSite
 from service.api.errors import ApiError
 from service.api.present import job_public
-from service.api.schemas import JobPublic
+from service.api.schemas import JobPublic, RefitRequest
 from service.bundles import BUNDLE_ZIP, BundleZipLimits, check_bundle_zip
 from service.db import crud
 from service.db.models import Site
+from service.jobs.queue import JOB_OPTIONS
 from service.uploads import (
     COLMAP_FILES,
     check_camera_entries,
@@ -218,6 +219,26 @@ async def upload_batch(
     if created:
         state.dispatch(job.public_id, job.kind)
     return _accepted(response, job_public(db, job), created)
+
+
+@router.post("/refit", status_code=202, response_model=JobPublic)
+def refit(site: WriteSite, db: SessionDep, state: StateDep, response: Response,
+          request: RefitRequest | None = None) -> JobPublic:  # fmt: skip
+    """A job that re-fits the whole 3DGS from all the site's current photos (the baseline's and every
+    batch's, each without the regions later changes made stale) and commits it as the next version.
+    For a chain of local updates that has drifted; it runs after the site's queued jobs."""
+    body = request or RefitRequest()
+    _check_webhook(body.webhook_url)
+    if crud.latest_version(db, site.id) is None and not crud.has_unfinished_baseline_job(db, site.id):
+        raise ApiError(
+            409, "no-baseline", f"site {site.name!r} has no baseline; upload one to /baseline first"
+        )
+    job = crud.add_job(db, site.id, "refit", None, body.webhook_url)
+    if body.iterations is not None:
+        job.summary = {JOB_OPTIONS: {"iterations": body.iterations}}
+    db.commit()
+    state.dispatch(job.public_id, job.kind)
+    return _accepted(response, job_public(db, job), True)
 
 
 def _basename(name: str) -> str:

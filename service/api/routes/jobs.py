@@ -82,7 +82,7 @@ def retry_job(job: WriteJob, db: SessionDep, state: StateDep, response: Response
     if job.state not in ("failed", "cancelled"):
         raise ApiError(409, "job-not-retryable", f"job {job.public_id} is {job.state}; only a failed or "
                        "cancelled job can be retried")  # fmt: skip
-    if job.kind != "batch" and crud.latest_version(db, job.site_id) is not None:
+    if job.kind in ("build", "import") and crud.latest_version(db, job.site_id) is not None:
         raise ApiError(409, "baseline-exists", "the site has a baseline now; a baseline job cannot run again")
     again = retry(db, job)
     db.commit()
