@@ -13,6 +13,7 @@ import time
 import tracemalloc
 import zipfile
 from collections.abc import Iterator
+from datetime import timedelta
 from pathlib import Path
 
 import httpx
@@ -128,3 +129,59 @@ def test_a_service_on_s3_storage(
     assert any(k.endswith("/files.json") and "/versions/2-" in k for k in keys)  # content-addressed
     assert any("/blobs/" in k for k in keys)
     assert not (tmp_path / "data" / "artifacts").exists()  # nothing went to the local folder
+
+
+def test_gc_on_s3_reads_object_times_and_keeps_every_file_of_the_kept_versions(
+    s3: dict[str, object], tmp_path: Path
+) -> None:
+    """The collection on an S3 store: object ages come from LastModified, so with a grace period
+    nothing just written is deleted; without one, the dropped versions' chunks go and the kept
+    versions stay byte-exact."""
+    import numpy as np
+    import torch
+
+    from service.db import crud
+    from service.db.migrate import upgrade
+    from service.db.models import SceneVersion
+    from service.db.session import make_engine, make_sessionmaker, transaction
+    from service.gc import RetentionPolicy, collect_site
+    from service.versionstore import blob_root, materialize, read_files, store_version
+    from tests.render.scenes import random_model
+    from tests.service.test_versionstore import NOW, _bundle
+    from tests.service.test_versionstore import _files as _hashes
+
+    storage = Storage(f"s3://{BUCKET}/gc", **s3)
+    url = f"sqlite:///{tmp_path / 'gc.db'}"
+    upgrade(url)
+    factory = make_sessionmaker(make_engine(url))
+    with transaction(factory) as db:
+        site_id = crud.create_site(db, "s3gc", "").id
+    rng = np.random.default_rng(2)
+    images = {"pre_0.png": rng.bytes(20_000)}
+    model = random_model(5, 3000, dtype=torch.float32)
+    locations, base = {}, None
+    for n in range(1, 5):  # each version drops 100 Gaussians and adds a photo
+        model = model.subset(torch.arange(100, len(model)))
+        images[f"post_{n}.png"] = rng.bytes(20_000)
+        folder = _bundle(tmp_path / f"b{n}", model, images, n)
+        locations[n] = f"sites/{site_id}/versions/{n}-job{n}-a1"
+        store_version(storage, folder, locations[n], base)
+        base = read_files(storage, locations[n])
+        with transaction(factory) as db:
+            db.add(SceneVersion(site_id=site_id, number=n, parent=n - 1 or None, location=locations[n],
+                                created_at=NOW - timedelta(days=10 - n)))  # fmt: skip
+    orphan = f"{blob_root(locations[1])}/ee/ee-orphan"
+    storage.put_bytes(orphan, b"left by a crashed writer")
+    policy = RetentionPolicy(keep_last=2, daily_days=0, weekly_weeks=0, monthly_months=0)
+
+    fresh = collect_site(factory, storage, "s3gc", policy, grace_s=3600, now=NOW)
+    assert fresh.deleted_versions == [1, 2] and fresh.deleted_chunks == 0, fresh
+    assert storage.exists(orphan) and not storage.exists(f"{locations[1]}/files.json")
+
+    swept = collect_site(factory, storage, "s3gc", policy, grace_s=0, now=NOW)
+    assert swept.deleted_versions == [] and swept.deleted_chunks > 0 and swept.freed_bytes > 0, swept
+    assert not storage.exists(orphan)
+    for n in (3, 4):
+        assert _hashes(materialize(storage, locations[n], tmp_path / f"check{n}")) == _hashes(
+            tmp_path / f"b{n}"
+        )
