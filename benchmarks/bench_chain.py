@@ -37,6 +37,7 @@ from scar3d_core.pipeline import (  # noqa: E402
     PipelineConfig,
     build_baseline,
     detect_batch,
+    register_batch,
     registration_errors,
     update_bundle,
 )
@@ -105,6 +106,7 @@ def main() -> None:
         shutil.rmtree(bundle, ignore_errors=True)
         train = TrainConfig(iterations=args.iterations)
         build_baseline(chain / "pre" / "images", bundle, BaselineConfig(train=train))
+    first_bundle = load_bundle(bundle)
     store_root = work / "store"
     shutil.rmtree(store_root, ignore_errors=True)
     storage = Storage(str(store_root))
@@ -148,10 +150,12 @@ def main() -> None:
         gt_r = [_mask(masks / f"{n}_removal.png") for n in names]
         scores = batch_scores(pred_a, pred_r, gt_a, gt_r)
         reg = registration_errors(load_bundle(bundle), regs, gt)
+        # The same photos against version 1: what the chain (and its folds) changed about registration.
+        on_v1 = sum(r.registered for r in register_batch(first_bundle, images, cfg.localize))
         nxt = work / f"v{k + 1}"
         shutil.rmtree(nxt, ignore_errors=True)
         t = time.perf_counter()
-        update, _ = update_bundle(bundle, result, nxt, cfg.update)
+        update, _ = update_bundle(bundle, result, nxt, cfg.update, fold=cfg.fold, index=cfg.localize.index)
         update_s = time.perf_counter() - t
         changed_gaussians += update.removed + update.added
         base = read_files(storage, f"sites/1/versions/{version}")
@@ -161,7 +165,7 @@ def main() -> None:
         total = _stored_bytes(store_root)
         bound = 1.5 * (first_bytes + photos_bytes + changed_gaussians * GAUSSIAN_BYTES)
         row = {"step": k, "change": step["kind"], "f1": scores.f1, "iou": scores.iou,
-               "registered": f"{reg['registered']}/{reg['photos']}",
+               "registered": f"{reg['registered']}/{reg['photos']}", "registered_on_v1": on_v1,
                "rotation_deg": reg["median_refined_rotation_deg"],
                "center_px": reg["median_refined_center_px"],
                "unchanged_psnr": photo_db, "psnr_vs_v1": first_db, "new_bytes": stored.new_bytes,
@@ -183,20 +187,24 @@ def main() -> None:
         f"{time.strftime('%Y-%m-%d')}, {machine()}. One generated room (`scar3d_core.synthetic.chain`), "
         f"baseline from 30 photos ({args.iterations} iterations), {len(rows)} batches of 4 photos, one "
         "change "
-        "each (remove, insert, translate, undo, rotate, move again, repeated), default configuration, every "
-        "version stored content-addressed (`service/versionstore.py`). Unchanged-region PSNR: the version's "
-        f"render against the test photo on the pixels no change so far touched (5 baseline views; version 1: "
+        "each (remove, insert, translate, undo, rotate, move again, repeated), default configuration (each "
+        "batch's views folded into the registration model, `scar3d_core/sfm/fold.py`), every "
+        "version stored content-addressed (`service/versionstore.py`). Registered (on v1): the batch's "
+        "photos registered against the chain's latest version (against version 1). Unchanged-region PSNR: "
+        "the version's render against the test photo on the pixels no change so far touched (5 baseline "
+        "views; version 1: "
         f"{base_photo:.2f} dB); vs v1: against version 1's render on the same pixels. Storage bound: 1.5 x "
         "(first bundle + the batches' photos + 248 B per removed or added Gaussian). Generating the room: "
         f"{gen_s:.0f} s.",
         "",
-        "| step | change | F1 | IoU | registered | rot. err (deg) | centre err (px) | unchanged PSNR | vs v1 "
-        "| new bytes | stored | bound | s detect / update |",
+        "| step | change | F1 | IoU | registered (on v1) | rot. err (deg) | centre err (px) | unchanged PSNR "
+        "| vs v1 | new bytes | stored | bound | s detect / update |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
-            f"| {r['step']} | {r['change']} | {r['f1']:.2f} | {r['iou']:.2f} | {r['registered']} | "
+            f"| {r['step']} | {r['change']} | {r['f1']:.2f} | {r['iou']:.2f} | {r['registered']} "
+            f"({r.get('registered_on_v1', '-')}) | "
             f"{r['rotation_deg']:.2f} | {r['center_px']:.1f} | {r['unchanged_psnr']:.2f} | "
             f"{r['psnr_vs_v1']:.1f} | {r['new_bytes'] / 1e6:.2f} MB | {r['stored_bytes'] / 1e6:.1f} MB | "
             f"{r['bound_bytes'] / 1e6:.1f} MB | "
