@@ -191,8 +191,8 @@ def main() -> None:
         "batch's views folded into the registration model, `scar3d_core/sfm/fold.py`), every "
         "version stored content-addressed (`service/versionstore.py`). Registered (on v1): the batch's "
         "photos registered against the chain's latest version (against version 1). Unchanged-region PSNR: "
-        "the version's render against the test photo on the pixels no change so far touched (5 baseline "
-        "views; version 1: "
+        f"the version's render against the test photo on the pixels no change so far touched ({len(tests)} "
+        "of the baseline's own views, so drift and not generalisation; version 1: "
         f"{base_photo:.2f} dB); vs v1: against version 1's render on the same pixels. Storage bound: 1.5 x "
         "(first bundle + the batches' photos + 248 B per removed or added Gaussian). Generating the room: "
         f"{gen_s:.0f} s.",
