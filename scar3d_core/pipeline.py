@@ -382,8 +382,12 @@ def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str,
     """The batch's views as bundle cameras, the files they add (photos, the fold) and a record."""
     fold_views = []
     width = max(c.width for c in bundle.cameras)
+    taken = {c.name for c in bundle.cameras}
     for v in views:  # stored at the baseline's working resolution, as PNG
-        name = f"v{version}_{Path(v.camera.name).stem}.png"
+        name, k = f"v{version}_{Path(v.camera.name).stem}.png", 1
+        while name in taken:  # a.jpg and a.png of one batch
+            name, k = f"v{version}_{Path(v.camera.name).stem}_{k}.png", k + 1
+        taken.add(name)
         camera, photo = replace(v.camera, name=name), v.photo
         if camera.width > width:
             camera = camera.scaled(width, max(1, round(camera.height * width / camera.width)))
