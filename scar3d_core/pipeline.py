@@ -393,7 +393,7 @@ def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str,
             camera = camera.scaled(width, max(1, round(camera.height * width / camera.width)))
             photo = resize(photo, camera.width, camera.height)
         fold_views.append(FoldView(name, camera, photo))
-    index = registration_index(bundle.root, bundle.manifest, index_cfg)
+    index = registration_index(bundle, index_cfg)
     fold = fold_batch(
         index, fold_views, version, objects, cfg, index_cfg.features, index_cfg.retrieval_features
     )
@@ -469,7 +469,7 @@ def refit_bundle(
 def _live_points(bundle: Bundle, index_cfg: FeatureIndexConfig) -> tuple[torch.Tensor, torch.Tensor]:
     """The registration model's points [P, 3] that some indexed photo still observes, with their mean
     colour [P, 3] in those photos."""
-    index = registration_index(bundle.root, bundle.manifest, index_cfg)
+    index = registration_index(bundle, index_cfg)
     sums = np.zeros((len(index.points), 3))
     counts = np.zeros(len(index.points))
     for name, camera, rows in zip(index.names, index.cameras, index.point_rows, strict=True):

@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 from scar3d_core.errors import Scar3dError
-from scar3d_core.scene.bundle import FOLDS_DIR
+from scar3d_core.scene.bundle import FOLDS_DIR, Bundle
 from scar3d_core.scene.camera import Camera
 from scar3d_core.sfm.features import FeatureConfig, MatchConfig, SiftExtractor, dequantise, match, quantise
 from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig, load_or_build_index
@@ -148,17 +148,14 @@ def load_folds(sfm_dir: Path) -> list[Fold]:
     return [Fold.load(p) for p in sorted(folder.glob("*.npz"))]
 
 
-def registration_index(
-    root: Path,
-    manifest: dict[str, object],
-    config: FeatureIndexConfig | None = None,
-    cache_dir: str | os.PathLike[str] | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> FeatureIndex:
-    """What a batch registers against: the bundle's feature index with its folds applied."""
+def registration_index(bundle: Bundle, config: FeatureIndexConfig | None = None,
+                       cache_dir: str | os.PathLike[str] | None = None,
+                       progress: Callable[[int, int], None] | None = None) -> FeatureIndex:  # fmt: skip
+    """What a batch registers against: the bundle's feature index (`load_or_build_index`, which
+    `cache_dir` and `progress` are for) with its folds applied."""
     cfg = config or FeatureIndexConfig()
-    base = load_or_build_index(root, manifest, cfg, cache_dir, progress)
-    return apply_folds(base, load_folds(root / "sfm"), cfg.max_folded_views)
+    base = load_or_build_index(bundle.root, bundle.manifest, cfg, cache_dir, progress)
+    return apply_folds(base, load_folds(bundle.sfm_dir), cfg.max_folded_views)
 
 
 def apply_folds(index: FeatureIndex, folds: Sequence[Fold], max_views: int | None = None) -> FeatureIndex:

@@ -159,7 +159,7 @@ def localize(
     items = list(images.items()) if isinstance(images, Mapping) else [(Path(p).name, p) for p in images]
     report("feature index", 0.0)
     index = registration_index(
-        base.root, base.manifest, cfg.index, cfg.cache_dir,
+        base, cfg.index, cfg.cache_dir,
         lambda k, n: report(f"feature index: image {k}/{n}", 0.2 * k / n),
     )  # fmt: skip
     if not index.names:

@@ -13,7 +13,6 @@ import time
 import tracemalloc
 import zipfile
 from collections.abc import Iterator
-from datetime import timedelta
 from pathlib import Path
 
 import httpx
@@ -137,17 +136,12 @@ def test_gc_on_s3_reads_object_times_and_keeps_every_file_of_the_kept_versions(
     """The collection on an S3 store: object ages come from LastModified, so with a grace period
     nothing just written is deleted; without one, the dropped versions' chunks go and the kept
     versions stay byte-exact."""
-    import numpy as np
-    import torch
-
     from service.db import crud
     from service.db.migrate import upgrade
-    from service.db.models import SceneVersion
     from service.db.session import make_engine, make_sessionmaker, transaction
     from service.gc import RetentionPolicy, collect_site
-    from service.versionstore import blob_root, materialize, read_files, store_version
-    from tests.render.scenes import random_model
-    from tests.service.test_versionstore import NOW, _bundle
+    from service.versionstore import blob_root, materialize
+    from tests.service.test_versionstore import NOW, stored_history
     from tests.service.test_versionstore import _files as _hashes
 
     storage = Storage(f"s3://{BUCKET}/gc", **s3)
@@ -156,20 +150,8 @@ def test_gc_on_s3_reads_object_times_and_keeps_every_file_of_the_kept_versions(
     factory = make_sessionmaker(make_engine(url))
     with transaction(factory) as db:
         site_id = crud.create_site(db, "s3gc", "").id
-    rng = np.random.default_rng(2)
-    images = {"pre_0.png": rng.bytes(20_000)}
-    model = random_model(5, 3000, dtype=torch.float32)
-    locations, base = {}, None
-    for n in range(1, 5):  # each version drops 100 Gaussians and adds a photo
-        model = model.subset(torch.arange(100, len(model)))
-        images[f"post_{n}.png"] = rng.bytes(20_000)
-        folder = _bundle(tmp_path / f"b{n}", model, images, n)
-        locations[n] = f"sites/{site_id}/versions/{n}-job{n}-a1"
-        store_version(storage, folder, locations[n], base)
-        base = read_files(storage, locations[n])
-        with transaction(factory) as db:
-            db.add(SceneVersion(site_id=site_id, number=n, parent=n - 1 or None, location=locations[n],
-                                created_at=NOW - timedelta(days=10 - n)))  # fmt: skip
+    locations = stored_history(storage, factory, site_id, tmp_path, 4, seed=2, photos=1, gaussians=3000,
+                               age_days=10)  # fmt: skip
     orphan = f"{blob_root(locations[1])}/ee/ee-orphan"
     storage.put_bytes(orphan, b"left by a crashed writer")
     policy = RetentionPolicy(keep_last=2, daily_days=0, weekly_weeks=0, monthly_months=0)

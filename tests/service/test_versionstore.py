@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from sqlalchemy.orm import Session, sessionmaker
 from typer.testing import CliRunner
 
 from scar3d_core.scene.ply import write_ply
@@ -48,6 +49,30 @@ def _bundle(folder: Path, model, images: dict[str, bytes], version: int) -> Path
     (folder / "sfm" / "points3D.bin").write_bytes(b"points" * 1000)
     (folder / "manifest.json").write_text(f'{{"version": {version}}}')
     return folder
+
+
+def stored_history(storage: Storage, factory: sessionmaker[Session], site_id: int, tmp_path: Path, count: int,
+                   seed: int, photos: int, gaussians: int, age_days: int,
+                   pinned: tuple[int, ...] = ()) -> dict[int, str]:  # fmt: skip
+    """`count` versions of a site stored content-addressed with their rows, each dropping 100
+    Gaussians and adding one photo to the previous (version n made `age_days - n` days before
+    NOW); the bundles stay under tmp_path/b<n>. Returns {version: location}."""
+    rng = np.random.default_rng(seed)
+    images = {f"pre_{i}.png": rng.bytes(20_000) for i in range(photos)}
+    model = random_model(5, gaussians, dtype=torch.float32)
+    locations, base = {}, None
+    for n in range(1, count + 1):
+        model = model.subset(torch.arange(100, len(model)))
+        images[f"post_{n}.png"] = rng.bytes(20_000)
+        folder = _bundle(tmp_path / f"b{n}", model, images, n)
+        locations[n] = f"sites/{site_id}/versions/{n}-job{n}-a1"
+        store_version(storage, folder, locations[n], base)
+        base = read_files(storage, locations[n])
+        made = NOW - timedelta(days=age_days - n)
+        with transaction(factory) as db:
+            db.add(SceneVersion(site_id=site_id, number=n, parent=n - 1 or None, location=locations[n],
+                                created_at=made, pinned=n in pinned))  # fmt: skip
+    return locations
 
 
 def _files(folder: Path) -> dict[str, str]:
@@ -142,22 +167,10 @@ def test_gc_keeps_what_the_policy_names_and_every_chunk_those_versions_use(
     url = f"sqlite:///{tmp_path / 'gc.db'}"
     upgrade(url)
     factory = make_sessionmaker(make_engine(url))
-    rng = np.random.default_rng(1)
-    images = {f"pre_{i}.png": rng.bytes(20_000) for i in range(4)}
-    model = random_model(5, 5000, dtype=torch.float32)
     with transaction(factory) as db:
         site_id = crud.create_site(db, "g", "").id
-    locations, base = {}, None
-    for n in range(1, 9):  # each version drops 100 Gaussians and adds one photo
-        model = model.subset(torch.arange(100, len(model)))
-        images[f"post_{n}.png"] = rng.bytes(20_000)
-        folder = _bundle(tmp_path / f"b{n}", model, images, n)
-        locations[n] = f"sites/{site_id}/versions/{n}-job{n}-a1"
-        store_version(storage, folder, locations[n], base)
-        base = read_files(storage, locations[n])
-        with transaction(factory) as db:
-            db.add(SceneVersion(site_id=site_id, number=n, parent=n - 1 or None, location=locations[n],
-                                created_at=NOW - timedelta(days=40 - n), pinned=n == 2))  # fmt: skip
+    locations = stored_history(storage, factory, site_id, tmp_path, 8, seed=1, photos=4, gaussians=5000,
+                               age_days=40, pinned=(2,))  # fmt: skip
     expected = {f"v{n}": _files(tmp_path / f"b{n}") for n in range(1, 9)}
     with transaction(factory) as db:  # a job running on top of version 5 protects it
         job = crud.add_job(db, site_id, "batch", None, None)

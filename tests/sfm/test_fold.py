@@ -113,7 +113,7 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
     assert all(r.registered for r in regs), [r.reason for r in regs]
     views = [FoldView(f"v2_{r.name}", replace(r.camera, name=f"v2_{r.name}"), load_image(post[r.name]))
              for r in regs if r.camera is not None]  # fmt: skip
-    index = registration_index(bundle.root, bundle.manifest)
+    index = registration_index(bundle)
     lo, hi = np.quantile(index.points, [0.45, 0.55], axis=0)  # a box around the middle of the scene
     box = {"label": "removal", "box_min": lo.tolist(), "box_max": hi.tolist()}
     fold = fold_batch(index, views, 2, [box])
@@ -136,7 +136,7 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
     for view in views:
         save_image(root / "images" / view.name, view.photo)
     folded = load_bundle(root)
-    assert registration_index(folded.root, folded.manifest).names == index.names + [v.name for v in views]
+    assert registration_index(folded).names == index.names + [v.name for v in views]
     after = localize(folded, {held: post[held]})[0]
     assert after.registered, after.reason
     # Registering the held-out photo against the folded model is as accurate as before (its matches
