@@ -35,12 +35,13 @@ from scar3d_core.sfm.align import centre_displacement_px, relative_rotation_deg,
 from scar3d_core.sfm.fold import (
     FoldConfig,
     FoldView,
+    apply_folds,
     fold_batch,
     fold_file_name,
     load_folds,
     registration_index,
 )
-from scar3d_core.sfm.index import FeatureIndexConfig, build_index
+from scar3d_core.sfm.index import FeatureIndexConfig, build_index, load_or_build_index
 from scar3d_core.sfm.localize import LocalizeConfig, Registration, localize
 from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.sfm.reconstruct import SfmConfig, reconstruct
@@ -327,6 +328,7 @@ def update_bundle(
     progress: Progress | None = None,
     fold: FoldConfig | None = None,
     index: FeatureIndexConfig | None = None,
+    index_cache: str | Path | None = None,
 ) -> tuple[UpdateResult, Bundle]:
     """Update a scene version with a change result: write version n + 1 (parent n) to `out`.
 
@@ -334,8 +336,9 @@ def update_bundle(
     registered views in its manifest (`update`). With `fold` enabled (the default) the views also
     join the bundle: their photos in images/ (named `v<n+1>_<name>`) and cameras.json, their
     features and newly triangulated points in the registration model (`sfm/folds/`, built with
-    `index`, the localization's index settings), so later batches register against the scene as
-    it is now.
+    `index`, the localization's index settings; a base version without its own feature index, an
+    imported one, gets it built, from `index_cache` when the batch's registration cached it there,
+    and stored in the new version), so later batches register against the scene as it is now.
     Raises Scar3dError when the result was computed against another version.
     """
     if Path(out).exists():
@@ -367,7 +370,7 @@ def update_bundle(
             report("folding the views into the registration model", 0.9)
             folded, added, record["fold"] = _fold_views(bundle, views, result.doc.get("objects", []), version,
                                                         fold or FoldConfig(), index or FeatureIndexConfig(),
-                                                        Path(tmp))  # fmt: skip
+                                                        Path(tmp), index_cache)  # fmt: skip
             cameras += folded
         new = write_bundle(out, update.model, cameras, bundle.sfm_dir, bundle.root / "images",
                            site=str(bundle.manifest.get("site", "site")), version=version,
@@ -376,9 +379,13 @@ def update_bundle(
     return update, new
 
 
+FoldOutput = tuple[list[Camera], dict[str, Path], dict[str, Any]]
+"""The folded views as bundle cameras, the files they add and the manifest's record of them."""
+
+
 def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str, Any]], version: int,
-                cfg: FoldConfig, index_cfg: FeatureIndexConfig,
-                tmp: Path) -> tuple[list[Camera], dict[str, Path], dict[str, Any]]:  # fmt: skip
+                cfg: FoldConfig, index_cfg: FeatureIndexConfig, tmp: Path,
+                index_cache: str | Path | None) -> FoldOutput:  # fmt: skip
     """The batch's views as bundle cameras, the files they add (photos, the fold) and a record."""
     fold_views = []
     width = max(c.width for c in bundle.cameras)
@@ -393,11 +400,15 @@ def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str,
             camera = camera.scaled(width, max(1, round(camera.height * width / camera.width)))
             photo = resize(photo, camera.width, camera.height)
         fold_views.append(FoldView(name, camera, photo))
-    index = registration_index(bundle, index_cfg)
+    base_index = load_or_build_index(bundle.root, bundle.manifest, index_cfg, index_cache)
+    index = apply_folds(base_index, load_folds(bundle.sfm_dir), index_cfg.max_folded_views)
     fold = fold_batch(
         index, fold_views, version, objects, cfg, index_cfg.features, index_cfg.retrieval_features
     )
     added: dict[str, Path] = {}
+    if not (bundle.sfm_dir / FEATURE_INDEX).is_file():  # built for this version: keep it from now on
+        base_index.save(tmp / FEATURE_INDEX)
+        added[f"sfm/{FEATURE_INDEX}"] = tmp / FEATURE_INDEX
     for view in fold_views:
         save_image(tmp / view.name, view.photo)
         added[f"images/{view.name}"] = tmp / view.name

@@ -215,6 +215,7 @@ def test_versions_etags_downloads_and_renders(
         "lab-v1/sfm/points3D.bin",
     } <= members
     assert sum(m.startswith("lab-v1/images/") for m in members) == 30
+    assert "lab-v1/sfm/features.npz" not in members  # an import brings no feature index
     render = writer.get("/v1/sites/lab/versions/1/render", params={"camera": names[0], "width": 160})
     assert render.status_code == 200 and render.headers["content-type"] == "image/png"
     image = np.array(Image.open(io.BytesIO(render.content)))
@@ -315,6 +316,9 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         client.download("lab", "latest", "bundle.zip", tmp_path / "v2.zip")
         names = zipfile.ZipFile(tmp_path / "v2.zip").namelist()
         assert "lab-v2/manifest.json" in names and "lab-v2/files.json" not in names
+        # The imported baseline had no feature index; the job built it once and version 2 keeps it,
+        # beside the batch's fold.
+        assert {"lab-v2/sfm/features.npz", "lab-v2/sfm/folds/00000002.npz"} <= set(names), names
         # Content-addressed storage: version 2 stored only what changed (the photos, the SfM model and
         # most of scene.ply are version 1's chunks), and it downloads whole.
         v2 = writer.get("/v1/sites/lab/versions/2").json()
