@@ -404,6 +404,7 @@ def _run_refit(settings: Settings, factory: sessionmaker[Session], storage: Stor
             raise JobFailed("the site has no baseline yet; upload one first", "no-baseline")
         job.base_version = base.number
         options = dict((job.summary or {}).get(JOB_OPTIONS) or {})
+        site_id = job.site_id
     cfg = settings.pipeline.refit
     if options.get("iterations"):
         cfg = replace(cfg, train=replace(cfg.train, iterations=int(options["iterations"])))
@@ -414,7 +415,7 @@ def _run_refit(settings: Settings, factory: sessionmaker[Session], storage: Stor
                               progress=lambda s, f: reporter(s, 0.05 + 0.9 * f))  # fmt: skip
     except Scar3dError as exc:
         raise JobFailed(str(exc), "pipeline-error") from exc
-    _commit_bundle(settings, factory, storage, claim, _site(factory, job.site_id), work / "bundle",
+    _commit_bundle(settings, factory, storage, claim, _site(factory, site_id), work / "bundle",
                    base.number + 1, base.number, {"refit": rep}, reporter,
                    base_location=base.location)  # fmt: skip
 
