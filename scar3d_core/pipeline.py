@@ -364,12 +364,13 @@ def update_bundle(
         "views": [v.camera.to_dict() | {"name": v.camera.name} for v in views],
     }
     version = bundle.version + 1
+    fold_cfg = fold or FoldConfig()
     with tempfile.TemporaryDirectory(prefix="scar3d_fold_") as tmp:
         cameras, added = list(bundle.cameras), dict[str, Path]()
-        if (fold or FoldConfig()).enabled:
+        if fold_cfg.enabled:
             report("folding the views into the registration model", 0.9)
             folded, added, record["fold"] = _fold_views(bundle, views, result.doc.get("objects", []), version,
-                                                        fold or FoldConfig(), index or FeatureIndexConfig(),
+                                                        fold_cfg, index or FeatureIndexConfig(),
                                                         Path(tmp), index_cache)  # fmt: skip
             cameras += folded
         new = write_bundle(out, update.model, cameras, bundle.sfm_dir, bundle.root / "images",
@@ -451,8 +452,9 @@ def refit_bundle(
             f"{bundle_dir}: no photo has enough current pixels to re-fit from; upload a batch first"
         )
     report("refit: initial points from the registration model", 0.0)
-    points, colors = _live_points(bundle, index or FeatureIndexConfig())
-    images = [load_image(bundle.image_path(cameras[k].name)) for k in use]
+    photos = {c.name: load_image(bundle.image_path(c.name)) for c in cameras}
+    points, colors = _live_points(bundle, index or FeatureIndexConfig(), photos)
+    images = [photos[cameras[k].name] for k in use]
     result = train_baseline(
         [cameras[k] for k in use], images, points, colors, cfg.train,
         lambda i, n, loss: report(f"refit: iteration {i}/{n} loss {loss:.4f}", 0.05 + 0.9 * i / n),
@@ -477,17 +479,17 @@ def refit_bundle(
     return new, rep
 
 
-def _live_points(bundle: Bundle, index_cfg: FeatureIndexConfig) -> tuple[torch.Tensor, torch.Tensor]:
-    """The registration model's points [P, 3] that some indexed photo still observes, with their mean
-    colour [P, 3] in those photos."""
+def _live_points(bundle: Bundle, index_cfg: FeatureIndexConfig,
+                 photos: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    """The registration model's points [P, 3] that some indexed photo (`photos`: name -> [H, W, 3])
+    still observes, with their mean colour [P, 3] in those photos."""
     index = registration_index(bundle, index_cfg)
     sums = np.zeros((len(index.points), 3))
     counts = np.zeros(len(index.points))
     for name, camera, rows in zip(index.names, index.cameras, index.point_rows, strict=True):
-        path = bundle.image_path(name)
-        if not path.is_file() or not len(rows):
+        photo = photos.get(name)
+        if photo is None or not len(rows):
             continue
-        photo = load_image(path)
         cam = camera.scaled(photo.shape[1], photo.shape[0])
         uv, z = cam.project(torch.from_numpy(index.points[rows]))
         u = uv[:, 0].floor().long().clamp(0, cam.width - 1)

@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from scar3d_core.scene.camera import Camera
 
@@ -92,3 +94,25 @@ def relative_rotation_deg(est: Camera, gt: Camera) -> float:
     return rotation_angle_deg(
         est.cam_from_world.double().numpy()[:3, :3] @ gt.cam_from_world.double().numpy()[:3, :3].T
     )
+
+
+def camera_extent(cameras: Sequence[Camera]) -> float:
+    """Diagonal of the box around the cameras' centres (1.0 when they coincide)."""
+    centers = np.array([c.center.double().numpy() for c in cameras]).reshape(-1, 3)
+    if not len(centers):
+        return 1.0
+    return float(np.linalg.norm(centers.max(0) - centers.min(0))) or 1.0
+
+
+def nearest_views(cam_from_world: Tensor, cameras: Sequence[Camera], extent: float) -> list[int]:
+    """Indices of `cameras` ordered by closeness to a pose [4, 4]: centre distance over `extent`
+    plus (1 - cosine) of the viewing directions."""
+    p = cam_from_world.double()
+    center = -p[:3, :3].T @ p[:3, 3]
+    axis = p[2, :3]
+    scores = []
+    for cam in cameras:
+        dist = float((cam.center.double() - center).norm()) / extent
+        cos = float(cam.cam_from_world.double()[2, :3] @ axis)
+        scores.append(dist + (1.0 - cos))
+    return [int(i) for i in np.argsort(scores)]

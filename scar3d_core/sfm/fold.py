@@ -36,6 +36,7 @@ from torch import Tensor
 from scar3d_core.errors import Scar3dError
 from scar3d_core.scene.bundle import FOLDS_DIR, Bundle
 from scar3d_core.scene.camera import Camera
+from scar3d_core.sfm.align import camera_extent, nearest_views
 from scar3d_core.sfm.features import FeatureConfig, MatchConfig, SiftExtractor, dequantise, match, quantise
 from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig, load_or_build_index
 
@@ -229,8 +230,9 @@ def fold_batch(
     alive[dropped] = False
     extractor = SiftExtractor(features or FeatureConfig())
     feats = [extractor.extract(v.photo) for v in views]
+    extent = camera_extent(index.cameras)
     tied = [
-        _tie_to_index(index, alive, v.camera, xy, desc, cfg)
+        _tie_to_index(index, alive, extent, v.camera, xy, desc, cfg)
         for v, (xy, _, desc) in zip(views, feats, strict=True)
     ]
     new_points, tracks = _triangulate(views, feats, tied, cfg)
@@ -253,17 +255,6 @@ def fold_batch(
                 new_points, dropped, retrieval, kept)  # fmt: skip
 
 
-def _nearest(camera: Camera, cameras: Sequence[Camera], count: int) -> list[int]:
-    """Indices of the `count` cameras nearest to `camera`: centre distance over the cameras'
-    extent plus (1 - cosine) of the viewing directions."""
-    centers = torch.stack([c.center.double() for c in cameras])
-    extent = float((centers.max(0).values - centers.min(0).values).norm()) or 1.0
-    axes = torch.stack([c.cam_from_world.double()[2, :3] for c in cameras])
-    score = (centers - camera.center.double()).norm(dim=1) / extent
-    score += 1.0 - axes @ camera.cam_from_world.double()[2, :3]
-    return [int(i) for i in torch.argsort(score)[:count]]
-
-
 def _reprojection(camera: Camera, points: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Pixel errors [N] of points [N, 3] against keypoints [N, 2], and their depths [N]."""
     uv, z = camera.project(torch.from_numpy(points).double())
@@ -271,12 +262,12 @@ def _reprojection(camera: Camera, points: np.ndarray, xy: np.ndarray) -> tuple[n
     return err.numpy(), z.numpy()
 
 
-def _tie_to_index(index: FeatureIndex, alive: np.ndarray, camera: Camera, xy: np.ndarray,
+def _tie_to_index(index: FeatureIndex, alive: np.ndarray, extent: float, camera: Camera, xy: np.ndarray,
                   desc: np.ndarray, cfg: FoldConfig) -> np.ndarray:  # fmt: skip
     """[M] int64: the live 3D point row each keypoint is tied to, or -1."""
     rows = np.full(len(xy), -1, np.int64)
     best = np.full(len(xy), np.inf)
-    for b in _nearest(camera, index.cameras, cfg.neighbors):
+    for b in nearest_views(camera.cam_from_world, index.cameras, extent)[: cfg.neighbors]:
         pairs = match(desc, index.descriptors[b], cfg.matching)
         if not len(pairs):
             continue

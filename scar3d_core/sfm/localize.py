@@ -28,6 +28,7 @@ from scar3d_core.imageops import gaussian_blur
 from scar3d_core.scene.bundle import FEATURE_INDEX, Bundle, load_bundle
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image
+from scar3d_core.sfm.align import camera_extent, nearest_views
 from scar3d_core.sfm.features import MatchConfig, SiftExtractor, count_matches, match
 from scar3d_core.sfm.fold import registration_index
 from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig
@@ -191,8 +192,7 @@ class _Context:
         self.bundle, self.index, self.cfg = bundle, index, cfg
         self.extractor = SiftExtractor(cfg.index.features)
         self.reference = index.cameras[0]
-        centers = np.array([c.center.double().numpy() for c in index.cameras])
-        self.extent = float(np.linalg.norm(centers.max(0) - centers.min(0))) or 1.0
+        self.extent = camera_extent(index.cameras)
         self._sharpness: float | None = None
 
     @property
@@ -354,23 +354,10 @@ def _retrieve(desc: np.ndarray, kp_scale: np.ndarray, ctx: _Context, prior: Tens
     counts = count_matches(desc[order], index.retrieval, cfg.matching)
     ranked = [int(b) for b in np.argsort(-counts, kind="stable")[: cfg.num_neighbors] if counts[b] > 0]
     if prior is not None:
-        for b in _nearest_views(prior, index.cameras, ctx.extent)[: cfg.prior_neighbors]:
+        for b in nearest_views(prior, index.cameras, ctx.extent)[: cfg.prior_neighbors]:
             if b not in ranked:
                 ranked.append(b)
     return ranked
-
-
-def _nearest_views(prior: Tensor, cameras: list[Camera], extent: float) -> list[int]:
-    """Baseline cameras ordered by closeness to a prior pose: centre distance plus viewing-direction angle."""
-    p = prior.double()
-    center = -p[:3, :3].T @ p[:3, 3]
-    axis = p[2, :3]
-    scores = []
-    for cam in cameras:
-        dist = float((cam.center.double() - center).norm()) / extent
-        cos = float(cam.cam_from_world.double()[2, :3] @ axis)
-        scores.append(dist + (1.0 - cos))
-    return [int(i) for i in np.argsort(scores)]
 
 
 def _pnp(points2d: np.ndarray, points3d: np.ndarray, camera: Camera, cfg: LocalizeConfig,

@@ -351,7 +351,8 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
     by_client = _fetch_images(storage, batch, work / "photos")
     intrinsics, priors = _camera_options(batch.options, by_client)
     cfg = settings.pipeline
-    index_cache = work / "index"  # a feature index built for a base without one (an import): once per job
+    # A feature index built for a base without one (an import): once per job, for registration and fold.
+    index_cache = cfg.localize.cache_dir or str(work / "index")
     result_key = _stored_result(job, storage, base.number)
     if result_key is not None:  # an earlier attempt stored it: do not register and detect again
         reporter("prepare: reusing the change result of an earlier attempt", 0.05)
@@ -363,7 +364,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
                 bundle_dir,
                 work / "photos",
                 work / "result",
-                replace(cfg.localize, cache_dir=cfg.localize.cache_dir or str(index_cache)),
+                replace(cfg.localize, cache_dir=index_cache),
                 cfg.detect,
                 intrinsics,
                 priors,  # type: ignore[arg-type]
@@ -383,7 +384,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
     update, _ = update_bundle(bundle_dir, result_dir, work / "bundle", cfg.update,
                               progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f),
                               fold=cfg.fold, index=cfg.localize.index,
-                              index_cache=cfg.localize.cache_dir or index_cache)  # fmt: skip
+                              index_cache=index_cache)  # fmt: skip
     summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
     _commit_bundle(settings, factory, storage, claim, site, work / "bundle", base.number + 1, base.number,
                    summary, reporter, result_key, base.location)  # fmt: skip

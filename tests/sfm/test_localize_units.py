@@ -11,7 +11,8 @@ from PIL import Image
 from scar3d_core.render import rasterize
 from scar3d_core.scene.camera import Camera, look_at
 from scar3d_core.scene.random_scene import default_camera, surface_scene
-from scar3d_core.sfm.localize import _Failed, _intrinsics, _nearest_views, sharpness
+from scar3d_core.sfm.align import nearest_views
+from scar3d_core.sfm.localize import _Failed, _intrinsics, sharpness
 
 
 class _Ctx:
@@ -52,4 +53,4 @@ def test_priors_rank_the_nearest_baseline_views_first() -> None:
     eyes = [[3.0, 0.0, 1.0], [0.0, 3.0, 1.0], [-3.0, 0.0, 1.0]]
     cams = [REF.with_pose(look_at(torch.tensor(e, dtype=torch.float64), target)) for e in eyes]
     prior = look_at(torch.tensor([0.2, 2.8, 1.0], dtype=torch.float64), target)
-    assert _nearest_views(prior, cams, 6.0)[0] == 1
+    assert nearest_views(prior, cams, 6.0)[0] == 1
