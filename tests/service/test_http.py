@@ -319,11 +319,21 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         # The imported baseline had no feature index; the job built it once and version 2 keeps it,
         # beside the batch's fold.
         assert {"lab-v2/sfm/features.npz", "lab-v2/sfm/folds/00000002.npz"} <= set(names), names
-        # Content-addressed storage: version 2 stored only what changed (the photos, the SfM model and
-        # most of scene.ply are version 1's chunks), and it downloads whole.
-        v2 = writer.get("/v1/sites/lab/versions/2").json()
-        v2_zip = sum(i.file_size for i in zipfile.ZipFile(tmp_path / "v2.zip").infolist())
-        assert 0 < v2["stored_bytes"] < 0.5 * v2_zip, (v2["stored_bytes"], v2_zip)
+        # Content-addressed storage: version 2 stored only what changed. Its files that are byte-equal
+        # to version 1's (the baseline photos, the SfM model) cost nothing; it downloads whole.
+        client.download("lab", 1, "bundle.zip", tmp_path / "v1.zip")
+        v1_files = {
+            (i.filename.split("/", 1)[1], i.CRC) for i in zipfile.ZipFile(tmp_path / "v1.zip").infolist()
+        }
+        v2_files = {
+            (i.filename.split("/", 1)[1], i.CRC): i.file_size
+            for i in zipfile.ZipFile(tmp_path / "v2.zip").infolist()
+        }
+        shared = {name for name, _ in v1_files & set(v2_files)}
+        assert {n for n, _ in v1_files if n.startswith("images/") or n.endswith(".bin")} <= shared, shared
+        changed = sum(size for key, size in v2_files.items() if key not in v1_files)
+        stored = writer.get("/v1/sites/lab/versions/2").json()["stored_bytes"]
+        assert 0 < stored <= changed < sum(v2_files.values()), (stored, changed)
     # The change history, pins and the site's retention policy.
     changes = writer.get("/v1/sites/lab/changes").json()
     assert [(c["version"], c["job"]) for c in changes] == [(2, job_id)] * len(result["objects"])

@@ -9,8 +9,6 @@ import numpy as np
 import pytest
 import torch
 
-from scar3d_core.detect.reference import surface_depth
-from scar3d_core.render import rasterize
 from scar3d_core.scene.bundle import FOLDS_DIR, load_bundle
 from scar3d_core.scene.camera import Camera, look_at
 from scar3d_core.scene.imageio import load_image, save_image
@@ -149,12 +147,26 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
     rot = after.camera.rotation.T @ before.camera.rotation
     angle = math.degrees(math.acos(max(-1.0, min(1.0, (float(torch.trace(rot)) - 1) / 2))))
     assert moved < 0.01 * extent and angle < 0.5, (moved, angle)
-    # The triangulated points lie on the scene's surfaces: seen from the held-out view, at the depth
-    # the baseline renders there.
-    with torch.no_grad():
-        depth = surface_depth(rasterize(bundle.model, before.camera))
-    uv, z = before.camera.project(torch.from_numpy(fold.new_points))
-    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 0] < 320) & (uv[:, 1] >= 0) & (uv[:, 1] < 240)
-    assert int(inside.sum()) > 30, int(inside.sum())
-    at = depth[uv[inside, 1].long(), uv[inside, 0].long()].double()
-    assert float(((z[inside] - at).abs() / at).median()) < 0.05
+
+    # The triangulated points lie on the scene's surfaces: in every view that observed one, at the depth
+    # of the generator's exact post-change geometry at its pixel, in the scale of the model's own
+    # points tied in the same views (the SfM frame is the generator's up to a similarity). Checked
+    # against the exact geometry, not a baseline render from another view, where a point may sit
+    # behind an occluder.
+    def depth_ratios(k: int, points: np.ndarray) -> torch.Tensor:  # [N] model depth / true depth
+        uv, z = views[k].camera.project(torch.from_numpy(points))
+        truth = synthetic_site.scene.truth(Path(regs[k].name).stem)["depth_post"].double()
+        px = uv.round().long()
+        inside = (px[:, 0] >= 0) & (px[:, 0] < truth.shape[1]) & (px[:, 1] >= 0) & (px[:, 1] < truth.shape[0])
+        return z[inside] / truth[px[inside, 1], px[inside, 0]]
+
+    known, fresh = [], []
+    for k in range(len(views)):
+        rows = fold.point_rows[k]
+        known.append(depth_ratios(k, index.points[rows[rows < len(index.points)]]))
+        fresh.append(depth_ratios(k, fold.new_points[rows[rows >= len(index.points)] - len(index.points)]))
+    scale = torch.cat(known).median()
+    errors = (torch.cat(fresh) / scale - 1).abs()
+    assert len(errors) > 50, len(errors)
+    assert float(errors.median()) < 0.02 and float((errors < 0.05).double().mean()) > 0.8, (
+        float(errors.median()), float((errors < 0.05).double().mean()))  # fmt: skip
