@@ -32,6 +32,7 @@ from scar3d_core.detect.difference import (
     directional_masks,
     principal_direction,
     signed_distance,
+    upsample,
 )
 from scar3d_core.detect.encoders import make_encoder
 from scar3d_core.detect.hull import HullConfig, hull_search
@@ -44,11 +45,19 @@ from scar3d_core.detect.reference import (
     surface_depth,
 )
 from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, cluster, make_regions
+from scar3d_core.detect.residual import (
+    ResidualVoteConfig,
+    changed_gaussians,
+    residual_masks,
+    residual_scores,
+    residual_shares,
+)
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.render import rasterize, render_values
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
+from scar3d_core.sfm.align import camera_extent, nearest_views
 
 Progress = Callable[[str, float], None]
 
@@ -65,6 +74,9 @@ class DetectConfig:
     """2D signed-distance differencing."""
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     """Baseline photos warped into each post view as extra references (`reference.py`)."""
+    residual: ResidualVoteConfig = field(default_factory=ResidualVoteConfig)
+    """Residual voting: masks from per-Gaussian residuals against the baseline photos' (`residual.py`),
+    joined to the 2D difference's."""
     voting: VotingConfig = field(default_factory=VotingConfig)
     """Multi-view voting."""
     prune: PruneConfig = field(default_factory=PruneConfig)
@@ -232,6 +244,12 @@ def detect_changes(
         m2s.append(m2)
     masks = [a | b for a, b in zip(m1s, m2s, strict=True)] if change_masks is None else change_masks
     seconds["difference"] = time.perf_counter() - t0
+    if cfg.residual.enabled and change_masks is None and baseline_photos is not None and cfg.stage != "2d":
+        report("residual voting", 0.45)
+        t0 = time.perf_counter()
+        extra = _residual_masks(model, views, features, baseline_photos, enc, cfg)
+        masks = [m | e for m, e in zip(masks, extra, strict=True)]
+        seconds["residual"] = time.perf_counter() - t0
     results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren)
                for (cam, _), m, a, b, ren in zip(views, masks, m1s, m2s, renders, strict=True)]  # fmt: skip
     if cfg.stage in ("2d", "pixel", "ssim"):
@@ -288,6 +306,44 @@ def detect_changes(
         seconds["validation"] = time.perf_counter() - t0
     report("done", 1.0)
     return DetectionResult(results, objects, regions, seconds)
+
+
+def _residual_masks(
+    model: GaussianModel,
+    views: list[tuple[Camera, Tensor]],
+    features: list[tuple[Tensor, Tensor]],
+    photos: BaselinePhotos,
+    enc: FeatureEncoder,
+    cfg: DetectConfig,
+) -> list[Tensor]:
+    """Residual voting (`residual.py`): per post view [H, W] bool."""
+    rc = cfg.residual
+    cams = [cam for cam, _ in views]
+    post = [upsample((f_ren - f_post).norm(dim=-1), cam.height, cam.width).clamp_min(0)
+            for cam, (f_ren, f_post) in zip(cams, features, strict=True)]  # fmt: skip
+    p, seen = residual_shares(model, cams, post, rc, cfg.raster)
+    extent = camera_extent(photos.cameras)
+    chosen = sorted(
+        {
+            i
+            for cam in cams
+            for i in nearest_views(cam.cam_from_world, photos.cameras, extent)[: rc.baseline_views]
+        }
+    )
+    base_cams, base_res = [], []
+    for i in chosen:
+        cam, photo = photos.cameras[i], photos.photo(i).float()
+        if photo.shape[:2] != (cam.height, cam.width):
+            cam = cam.scaled(photo.shape[1], photo.shape[0])
+        with torch.no_grad():
+            ren = rasterize(model, cam, config=cfg.raster).color.clamp(0, 1).float()
+        base_cams.append(cam)
+        base_res.append(
+            upsample((enc.encode(ren) - enc.encode(photo)).norm(dim=-1), cam.height, cam.width).clamp_min(0)
+        )
+    expected, _ = residual_shares(model, base_cams, base_res, rc, cfg.raster)
+    changed = changed_gaussians(residual_scores(p, expected, rc), seen, rc)
+    return residual_masks(model, cams, changed, rc, cfg.raster)
 
 
 def explained_distance(distances: list[Tensor]) -> Tensor:
