@@ -244,7 +244,8 @@ def detect_changes(
         m2s.append(m2)
     masks = [a | b for a, b in zip(m1s, m2s, strict=True)] if change_masks is None else change_masks
     seconds["difference"] = time.perf_counter() - t0
-    if cfg.residual.enabled and change_masks is None and baseline_photos is not None and cfg.stage != "2d":
+    voted = cfg.stage in ("full", "3d")
+    if cfg.residual.enabled and change_masks is None and baseline_photos is not None and voted:
         report("residual voting", 0.45)
         t0 = time.perf_counter()
         extra = _residual_masks(model, views, features, baseline_photos, enc, cfg)

@@ -17,7 +17,8 @@ changed; a pixel of a post view joins the mask where they render at least `share
 
 Measured on room0's five standard scenarios (7-minute baseline, docs/detection.md): the best
 per-view F1 over all thresholds of the rendered score is 0.51, against 0.37-0.41 for per-pixel
-scores; as masks joined to the 2D difference's, the full method's F1 went from 0.23 to 0.33.
+scores; as masks joined to the 2D difference's, the full method's F1 went from 0.23 to 0.34
+(4-6 s more per 8-view batch). Off by default: see docs/detection.md for why.
 """
 
 from __future__ import annotations
