@@ -396,26 +396,37 @@ def detect(
     intrinsics: IntrinsicsOption = None,
     priors: PriorsOption = None,
     encoder: Annotated[
-        str, typer.Option(help="Feature encoder: local-stats, efficientnet-lite0, efficientsam-onnx.")
-    ] = "local-stats",
+        str | None,
+        typer.Option(help="Feature encoder: local-stats (default), efficientnet-lite0, efficientsam-onnx."),
+    ] = None,
     encoder_model: Annotated[Path | None, typer.Option(help="EfficientSAM encoder ONNX file.")] = None,
     stage: Annotated[
-        str, typer.Option(help="full, or an ablation: 3d (no pruning), 2d (masks only).")
-    ] = "full",
+        str | None, typer.Option(help="full (default), or an ablation: 3d (no pruning), 2d (masks only).")
+    ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON file of the DetectConfig fields that differ from the defaults (the 'detect' "
+            'part of the service\'s SCAR3D_PIPELINE_CONFIG), e.g. {"residual": {"enabled": true}}; '
+            "the options above override it."
+        ),
+    ] = None,
     cache_dir: CacheDirOption = None,
 ) -> None:
     """Register new photos, find added and removed objects, write per-view masks and change objects."""
     from dataclasses import replace
 
+    from scar3d_core.configio import load_config
     from scar3d_core.detect import DetectConfig
     from scar3d_core.pipeline import detect_batch
     from scar3d_core.sfm.localize import LocalizeConfig
 
     loc = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
-    det = replace(DetectConfig(), encoder=encoder, stage=stage,
-                  encoder_model=None if encoder_model is None else str(encoder_model))  # fmt: skip
     bar = _Bar("detect")
     try:
+        det = load_config(DetectConfig, config)
+        model = det.encoder_model if encoder_model is None else str(encoder_model)
+        det = replace(det, encoder=encoder or det.encoder, stage=stage or det.stage, encoder_model=model)
         given, prior_poses = _camera_inputs(intrinsics, priors)
         regs, result, path = detect_batch(bundle, images, out, loc, det, given, prior_poses, progress=bar)
     except (Scar3dError, ValueError) as exc:

@@ -60,3 +60,16 @@ def test_render_ply_errors_say_what_to_do(tmp_path: Path) -> None:
     assert "not a PLY file" in result.output
     result = runner.invoke(app, ["render", "random", "--out", str(tmp_path / "x"), "--background", "red"])
     assert result.exit_code != 0 and "three numbers" in result.output
+
+
+def test_detect_config_file_errors_name_the_file_and_field(tmp_path: Path) -> None:
+    args = ["detect", str(tmp_path / "bundle"), str(tmp_path), "--out", str(tmp_path / "out"), "--config"]
+    broken = tmp_path / "broken.json"
+    broken.write_text("{not json")
+    result = runner.invoke(app, args + [str(broken)])
+    assert result.exit_code == 2 and "not a readable JSON config" in result.output, result.output
+    unknown = tmp_path / "unknown.json"
+    unknown.write_text(json.dumps({"residual": {"enabeld": True}}))
+    result = runner.invoke(app, args + [str(unknown)])
+    assert result.exit_code == 2 and "enabeld" in result.output, result.output
+    assert not (tmp_path / "out").exists()
