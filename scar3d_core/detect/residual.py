@@ -28,12 +28,11 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from scar3d_core.detect.difference import MAD_TO_SIGMA
 from scar3d_core.render import render_values, trace
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
-
-MAD_TO_SIGMA = 1.4826
 
 
 @dataclass(frozen=True)
