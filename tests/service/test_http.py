@@ -349,8 +349,15 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         assert a.put("/v1/sites/lab/retention", json={"keep_last": 3}).json()["retention"] == {"keep_last": 3}
         _problem(a.put("/v1/sites/lab/retention", json={"keep_last": -1}), 422, "validation-error")
         assert a.delete("/v1/sites/lab/retention").json()["retention"] is None
+    # The executor records a job's stage times when it reaps the job's process, which may be a
+    # poll interval after the job's row says succeeded: wait for it.
+    line = 'scar3d_job_stage_seconds_count{kind="batch",stage="register"} 1.0'
+    deadline = time.monotonic() + 60
     metrics = writer.get("/v1/metrics").text
-    assert 'scar3d_job_stage_seconds_count{kind="batch",stage="register"} 1.0' in metrics
+    while line not in metrics and time.monotonic() < deadline:
+        time.sleep(0.5)
+        metrics = writer.get("/v1/metrics").text
+    assert line in metrics, [m for m in metrics.splitlines() if "stage_seconds_count" in m]
     jobs = writer.get("/v1/sites/lab/jobs", params={"state": "succeeded"}).json()
     assert job_id in [j["id"] for j in jobs]
     deadline = time.monotonic() + 30
