@@ -32,7 +32,6 @@ from scar3d_core.detect.difference import (
     directional_masks,
     principal_direction,
     signed_distance,
-    upsample,
 )
 from scar3d_core.detect.encoders import make_encoder
 from scar3d_core.detect.hull import HullConfig, hull_search
@@ -48,6 +47,7 @@ from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, 
 from scar3d_core.detect.residual import (
     ResidualVoteConfig,
     changed_gaussians,
+    residual_map,
     residual_masks,
     residual_scores,
     residual_shares,
@@ -320,7 +320,7 @@ def _residual_masks(
     """Residual voting (`residual.py`): per post view [H, W] bool."""
     rc = cfg.residual
     cams = [cam for cam, _ in views]
-    post = [upsample((f_ren - f_post).norm(dim=-1), cam.height, cam.width).clamp_min(0)
+    post = [residual_map(f_ren, f_post, cam.height, cam.width)
             for cam, (f_ren, f_post) in zip(cams, features, strict=True)]  # fmt: skip
     p, seen = residual_shares(model, cams, post, rc, cfg.raster)
     extent = camera_extent(photos.cameras)
@@ -339,9 +339,7 @@ def _residual_masks(
         with torch.no_grad():
             ren = rasterize(model, cam, config=cfg.raster).color.clamp(0, 1).float()
         base_cams.append(cam)
-        base_res.append(
-            upsample((enc.encode(ren) - enc.encode(photo)).norm(dim=-1), cam.height, cam.width).clamp_min(0)
-        )
+        base_res.append(residual_map(enc.encode(ren), enc.encode(photo), cam.height, cam.width))
     expected, _ = residual_shares(model, base_cams, base_res, rc, cfg.raster)
     changed = changed_gaussians(residual_scores(p, expected, rc), seen, rc)
     return residual_masks(model, cams, changed, rc, cfg.raster)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from scar3d_core.detect.difference import MAD_TO_SIGMA
+from scar3d_core.detect.difference import MAD_TO_SIGMA, upsample
 from scar3d_core.render import render_values, trace
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
@@ -61,6 +61,11 @@ class ResidualVoteConfig:
     """... and it counts there when it is not hidden: sum(alpha T) / (pixels x opacity) at least
     this (as pruning's occlusion test). A splat behind a removed object is seen only through the
     changed pixels, so all of its little weight lies in the residual."""
+
+
+def residual_map(f_ren: Tensor, f_photo: Tensor, height: int, width: int) -> Tensor:
+    """[height, width] length of the feature difference of render and photo ([h, w, d] each)."""
+    return upsample((f_ren - f_photo).norm(dim=-1), height, width).clamp_min(0)
 
 
 def residual_shares(

@@ -5,12 +5,12 @@ from dataclasses import replace
 import torch
 
 from scar3d_core.detect import DetectConfig, detect_changes
-from scar3d_core.detect.difference import upsample
 from scar3d_core.detect.encoders import LocalStatsEncoder
 from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.detect.residual import (
     ResidualVoteConfig,
     changed_gaussians,
+    residual_map,
     residual_masks,
     residual_scores,
     residual_shares,
@@ -42,7 +42,7 @@ def _residuals(model: GaussianModel, cams: list, photos: list) -> list[torch.Ten
     for cam, photo in zip(cams, photos, strict=True):
         with torch.no_grad():
             ren = rasterize(model, cam).color.clamp(0, 1).float()
-        out.append(upsample((enc.encode(ren) - enc.encode(photo)).norm(dim=-1), cam.height, cam.width))
+        out.append(residual_map(enc.encode(ren), enc.encode(photo), cam.height, cam.width))
     return out
 
 
