@@ -539,10 +539,16 @@ def eval_suite(
     update_iterations: Annotated[
         int, typer.Option(min=0, help="Steps of our update and of each fine-tuned comparison row.")
     ] = 300,
+    config: Annotated[
+        Path | None,
+        typer.Option(help="JSON file of DetectConfig fields for every row (as `scar3d detect --config`)."),
+    ] = None,
 ) -> None:
     """Run registration and detection on a synthetic suite and score every method row."""
     from dataclasses import replace
 
+    from scar3d_core.configio import load_config
+    from scar3d_core.detect import DetectConfig
     from scar3d_core.eval.suite import evaluate_suite, markdown, write_results
     from scar3d_core.eval.update_eval import UpdateEvalConfig
 
@@ -552,8 +558,9 @@ def eval_suite(
         upd = replace(base, update=replace(base.update, iterations=update_iterations),
                       finetune=replace(base.finetune, iterations=update_iterations))  # fmt: skip
     try:
+        det = load_config(DetectConfig, config)
         result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()), minutes,
-                                scenarios.split(",") if scenarios else None, progress=typer.echo,
+                                scenarios.split(",") if scenarios else None, config=det, progress=typer.echo,
                                 update=upd)  # fmt: skip
     except (Scar3dError, ValueError) as exc:
         raise _fail(exc) from exc

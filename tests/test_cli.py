@@ -73,3 +73,12 @@ def test_detect_config_file_errors_name_the_file_and_field(tmp_path: Path) -> No
     result = runner.invoke(app, args + [str(unknown)])
     assert result.exit_code == 2 and "enabeld" in result.output, result.output
     assert not (tmp_path / "out").exists()
+
+
+def test_eval_config_errors_come_before_any_work(tmp_path: Path) -> None:
+    unknown = tmp_path / "unknown.json"
+    unknown.write_text(json.dumps({"residual": {"k_sigmaa": 3}}))
+    work = tmp_path / "work"
+    result = runner.invoke(app, ["eval", "--suite", "smoke", "--work", str(work), "--config", str(unknown)])
+    assert result.exit_code == 2 and "k_sigmaa" in result.output, result.output
+    assert not work.exists()
