@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 from torch import Tensor
@@ -47,6 +47,7 @@ from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, 
 from scar3d_core.detect.residual import (
     ResidualVoteConfig,
     changed_gaussians,
+    residual_constant,
     residual_map,
     residual_masks,
     residual_scores,
@@ -320,8 +321,19 @@ def _residual_masks(
     """Residual voting (`residual.py`): per post view [H, W] bool."""
     rc = cfg.residual
     cams = [cam for cam, _ in views]
-    post = [residual_map(f_ren, f_post, cam.height, cam.width)
-            for cam, (f_ren, f_post) in zip(cams, features, strict=True)]  # fmt: skip
+    post = []
+    for cam, (f_ren, f_post) in zip(cams, features, strict=True):
+        residual = residual_map(f_ren, f_post, cam.height, cam.width)
+        if rc.references > 0:
+            with torch.no_grad():
+                out = rasterize(model, cam, config=cfg.raster)
+            refs = reference_images(model, cam, surface_depth(out), out.alpha, photos,
+                                    replace(cfg.reference, views=rc.references), cfg.raster)  # fmt: skip
+            ren = out.color.clamp(0, 1).float()
+            for warped, ok in refs:
+                f_ref = enc.encode(torch.where(ok[..., None], warped, ren))
+                residual = torch.minimum(residual, residual_map(f_ref, f_post, cam.height, cam.width))
+        post.append(residual)
     p, seen = residual_shares(model, cams, post, rc, cfg.raster)
     extent = camera_extent(photos.cameras)
     chosen = sorted(
@@ -340,9 +352,11 @@ def _residual_masks(
             ren = rasterize(model, cam, config=cfg.raster).color.clamp(0, 1).float()
         base_cams.append(cam)
         base_res.append(residual_map(enc.encode(ren), enc.encode(photo), cam.height, cam.width))
-    expected, _ = residual_shares(model, base_cams, base_res, rc, cfg.raster)
+    expected, base_seen = residual_shares(model, base_cams, base_res, rc, cfg.raster)
+    judged = (seen >= rc.min_views) & ((base_seen > 0) | (not rc.judged_in_baseline))
+    seen = torch.where(judged, seen, torch.zeros_like(seen))
     changed = changed_gaussians(residual_scores(p, expected, rc), seen, rc)
-    return residual_masks(model, cams, changed, rc, cfg.raster)
+    return residual_masks(model, cams, changed, rc, cfg.raster, post, residual_constant(expected, rc))
 
 
 def explained_distance(distances: list[Tensor]) -> Tensor:

@@ -15,10 +15,11 @@ nearest to them, the score is `s_i = p_i / (t_i + c)`, with `c` the median of `t
 deviations above the median over the Gaussians the batch sees, and above `min_score`, are
 changed; a pixel of a post view joins the mask where they render at least `share` of its alpha.
 
-Measured on room0's five standard scenarios (7-minute baseline, docs/detection.md): the best
-per-view F1 over all thresholds of the rendered score is 0.51, against 0.37-0.41 for per-pixel
-scores; as masks joined to the 2D difference's, the full method's F1 went from 0.23 to 0.34
-(4-6 s more per 8-view batch). Off by default: see docs/detection.md for why.
+Only Gaussians that two post views see are judged, and a pixel must also differ itself (its
+residual at least `pixel_gate x c`); mask parts under `min_area` of the image are dropped. These
+three keep no-change batches empty: without them room0's control batch had 5.4% of its pixels
+masked. Measured on the standard suite (docs/detection.md, docs/results.md): the full method's
+mean F1 0.28 -> 0.37 with it, for 2-5 s more per 8-view batch; on by default.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from scar3d_core.detect.components import label
 from scar3d_core.detect.difference import MAD_TO_SIGMA, upsample
 from scar3d_core.render import render_values, trace
 from scar3d_core.render.config import RasterConfig
@@ -39,10 +41,20 @@ from scar3d_core.scene.gaussians import GaussianModel
 class ResidualVoteConfig:
     """Residual voting: masks from per-Gaussian residuals scored against the baseline's own."""
 
-    enabled: bool = False
+    enabled: bool = True
     """Join these masks to the 2D difference's (needs the baseline's photos)."""
     baseline_views: int = 3
     """Baseline photos nearest to each post view whose residuals give the expected one."""
+    min_views: int = 2
+    """Judge only the Gaussians that at least this many post views see: a change is in the
+    residual of every view that sees it, one view's error need not be."""
+    judged_in_baseline: bool = False
+    """Judge only the Gaussians that one of those baseline photos sees too: elsewhere the expected
+    residual is unknown, not 0."""
+    references: int = 0
+    """Baseline photos warped into each post view (`detect/reference.py`); the post residual is
+    then per pixel the smallest over the render and the warped photos (0: the render only). Where
+    the render of a novel view is poor but the photos agree, the photos explain the difference."""
     k_sigma: float = 5.0
     """Changed Gaussians score this many robust standard deviations above the median score of the
     Gaussians the batch sees ..."""
@@ -54,7 +66,13 @@ class ResidualVoteConfig:
     share: float = 0.3
     """A pixel joins the mask where the changed Gaussians render at least this share of its alpha ..."""
     min_alpha: float = 0.5
-    """... and the baseline is this opaque there."""
+    """... and the baseline is this opaque there ..."""
+    pixel_gate: float = 2.0
+    """... and the post view's own residual there is at least this many times the constant `c`
+    (0: no gate). A big splat voted for the changed edge it straddles renders far past that edge;
+    the gate keeps the mask to where the photo does differ."""
+    min_area: float = 0.002
+    """Connected parts of a view's mask smaller than this fraction of the image are dropped."""
     min_weight: float = 1e-8
     """A Gaussian contributes to a view when its summed blending weight there exceeds this ..."""
     min_visibility: float = 0.05
@@ -92,11 +110,15 @@ def residual_shares(
     return torch.where(seen > 0, total / seen.clamp_min(1), torch.zeros_like(total)), seen
 
 
-def residual_scores(post: Tensor, expected: Tensor, config: ResidualVoteConfig) -> Tensor:
-    """Score [N] = post [N] / (expected [N] + c): c the median of the expected residuals seen (> 0)."""
+def residual_constant(expected: Tensor, config: ResidualVoteConfig) -> float:
+    """c: the median of the expected residuals [N] that are > 0, at least `min_residual`."""
     positive = expected[expected > 0]
-    c = max(float(positive.median()) if len(positive) else 0.0, config.min_residual)
-    return post / (expected + c)
+    return max(float(positive.median()) if len(positive) else 0.0, config.min_residual)
+
+
+def residual_scores(post: Tensor, expected: Tensor, config: ResidualVoteConfig) -> Tensor:
+    """Score [N] = post [N] / (expected [N] + c), c = `residual_constant(expected)`."""
+    return post / (expected + residual_constant(expected, config))
 
 
 def changed_gaussians(scores: Tensor, seen: Tensor, config: ResidualVoteConfig) -> Tensor:
@@ -113,16 +135,27 @@ def changed_gaussians(scores: Tensor, seen: Tensor, config: ResidualVoteConfig) 
 
 def residual_masks(
     model: GaussianModel, cameras: list[Camera], changed: Tensor, config: ResidualVoteConfig,
-    raster: RasterConfig | None = None,
+    raster: RasterConfig | None = None, residuals: list[Tensor] | None = None, constant: float = 0.0,
 ) -> list[Tensor]:  # fmt: skip
-    """Per camera [H, W] bool: where the changed Gaussians ([N] bool) render `share` of the alpha."""
+    """Per camera [H, W] bool: where the changed Gaussians ([N] bool) render `share` of the alpha.
+
+    With `residuals` (per camera [H, W]) and `config.pixel_gate` > 0, only where the residual is at
+    least `pixel_gate x constant`."""
     out = []
-    for cam in cameras:
+    for k, cam in enumerate(cameras):
         if not bool(changed.any()):
             out.append(torch.zeros(cam.height, cam.width, dtype=torch.bool))
             continue
         part, alpha = render_values(model, cam, changed.to(model.dtype)[:, None], raster)
-        out.append(
-            (part[..., 0] >= config.share * alpha.clamp_min(config.min_weight)) & (alpha >= config.min_alpha)
-        )
+        mask = part[..., 0] >= config.share * alpha.clamp_min(config.min_weight)
+        mask &= alpha >= config.min_alpha
+        if residuals is not None and config.pixel_gate > 0:
+            mask &= residuals[k] >= config.pixel_gate * constant
+        if config.min_area > 0 and bool(mask.any()):
+            labels, _ = label(mask)
+            sizes = torch.bincount(labels.flatten())
+            big = sizes >= config.min_area * mask.numel()
+            big[0] = False
+            mask = big[labels]
+        out.append(mask)
     return out

@@ -71,6 +71,8 @@ def test_a_removed_object_is_voted_by_its_residual_and_masked_in_every_view() ->
     for c, m in zip(cams, residual_masks(scene, cams, changed, config), strict=True):
         truth = render_values(scene, c, values)[0][..., 0] > 0.5
         assert mask_scores(m.numpy(), truth.numpy()).recall > 0.9
+    # The mask's parts smaller than `min_area` of the image are dropped (the cube's is ~10%).
+    assert all(not bool(m.any()) for m in residual_masks(scene, cams, changed, replace(config, min_area=0.5)))
     # Nothing changed: nothing voted, and detection with it on finds nothing.
     still, seen = residual_shares(scene, cams, _residuals(scene, cams, unchanged), config)
     assert not changed_gaussians(residual_scores(still, expected, config), seen, config).any()
@@ -78,11 +80,18 @@ def test_a_removed_object_is_voted_by_its_residual_and_masked_in_every_view() ->
     on = replace(DetectConfig(), residual=config)
     none = detect_changes(scene, list(zip(cams, unchanged, strict=True)), on, baseline_photos=photos)
     assert not none.objects and all(not bool(v.change.any()) for v in none.views)
-    # With the removal, the joined masks reach the 3D stages and cover the cube in every view. (The
-    # direction is not checked: the wider masks take in wall around the cube and the depth cue
-    # labels this toy removal an addition -- why the option is off by default, docs/detection.md.)
+    # With the removal, the joined masks reach the 3D stages and cover the cube in every view, and
+    # the removal is labelled one: `pixel_gate` keeps the masks off the wall around the cube that
+    # the voted wall splats straddling its edge render (without it the depth cue saw mostly wall
+    # and called it an addition).
     found = detect_changes(scene, list(zip(cams, removed, strict=True)), on, baseline_photos=photos)
     assert found.objects and "residual" in found.seconds
+    assert {o.label for o in found.objects} == {"removal"}, [o.label for o in found.objects]
+    no_gate = replace(on, residual=replace(config, pixel_gate=0.0))
+    ungated = detect_changes(scene, list(zip(cams, removed, strict=True)), no_gate, baseline_photos=photos)
+    assert sum(float(v.change.float().mean()) for v in found.views) < sum(
+        float(v.change.float().mean()) for v in ungated.views
+    )
     for c, v in zip(cams, found.views, strict=True):
         truth = render_values(scene, c, values)[0][..., 0] > 0.5
         assert mask_scores(v.change.numpy(), truth.numpy()).recall > 0.9

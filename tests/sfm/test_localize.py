@@ -177,13 +177,16 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
         assert obj["label"] in ("addition", "removal") and len(obj["box_min"]) == 3 and obj["views"]
     again = CliRunner().invoke(app, args)
     assert again.exit_code == 2 and "already exists" in again.output
-    # A config file (the service's 'detect' section) turns on residual voting; an option overrides it.
+    # Residual voting is on by default (its time is in the summary line). A config file (the
+    # service's 'detect' section) turns it off; an option overrides the file.
+    assert "residual" in result.output.splitlines()[-1], result.output
     config = tmp_path / "detect.json"
-    config.write_text(json.dumps({"residual": {"enabled": True}, "stage": "3d"}))
+    config.write_text(json.dumps({"residual": {"enabled": False}, "stage": "3d"}))
     other = ["detect", str(bundle.root), str(scene.root / "post" / "images"), "--out", str(tmp_path / "r2")]
     with_config = CliRunner().invoke(app, other + ["--config", str(config), "--stage", "full"])
     assert with_config.exit_code == 0, with_config.output
-    assert "residual" in with_config.output and "pruning" in with_config.output, with_config.output
+    summary = with_config.output.splitlines()[-1]
+    assert "residual" not in summary and "pruning" in summary, with_config.output
 
     # The update writes version n + 1; the baseline Gaussians that are not removed are copied as they are.
     v2 = tmp_path / "v2"
