@@ -19,7 +19,7 @@ Only Gaussians that two post views see are judged, and a pixel must also differ 
 residual at least `pixel_gate x c`); mask parts under `min_area` of the image are dropped. These
 three keep no-change batches empty: without them room0's control batch had 5.4% of its pixels
 masked. Measured on the standard suite (docs/detection.md, docs/results.md): the full method's
-mean F1 0.28 -> 0.37 with it, for 2-5 s more per 8-view batch; on by default.
+mean F1 0.28 -> 0.38 with it, for about 4 s more per 8-view batch; on by default.
 """
 
 from __future__ import annotations

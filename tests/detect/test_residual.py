@@ -95,3 +95,27 @@ def test_a_removed_object_is_voted_by_its_residual_and_masked_in_every_view() ->
     for c, v in zip(cams, found.views, strict=True):
         truth = render_values(scene, c, values)[0][..., 0] > 0.5
         assert mask_scores(v.change.numpy(), truth.numpy()).recall > 0.9
+
+
+def test_warped_baseline_photos_and_baseline_judging_keep_the_removal() -> None:
+    """The options `references` (post residual: the smallest over the render and warped baseline
+    photos) and `judged_in_baseline`: the photos still show the cube, so they explain nothing
+    away, and the cube's splats are seen by the baseline photos, so they are still judged."""
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    cams = _views(cam)
+    with torch.no_grad():
+        removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+        unchanged = [rasterize(scene, c).color.clamp(0, 1).float() for c in cams]
+    photos = BaselinePhotos.from_pairs(list(zip(cams, unchanged, strict=True)))
+    config = ResidualVoteConfig(references=2, judged_in_baseline=True)
+    on = replace(DetectConfig(), residual=config)
+    found = detect_changes(scene, list(zip(cams, removed, strict=True)), on, baseline_photos=photos)
+    assert {o.label for o in found.objects} == {"removal"}, [o.label for o in found.objects]
+    values = torch.zeros(len(scene), 1)
+    values[len(room) :] = 1.0
+    for c, v in zip(cams, found.views, strict=True):
+        truth = render_values(scene, c, values)[0][..., 0] > 0.5
+        assert mask_scores(v.change.numpy(), truth.numpy()).recall > 0.9
+    none = detect_changes(scene, list(zip(cams, unchanged, strict=True)), on, baseline_photos=photos)
+    assert not none.objects
