@@ -46,14 +46,20 @@ def _residuals(model: GaussianModel, cams: list, photos: list) -> list[torch.Ten
     return out
 
 
-def test_a_removed_object_is_voted_by_its_residual_and_masked_in_every_view() -> None:
+def _removal() -> tuple[GaussianModel, GaussianModel, list, list, list]:  # type: ignore[type-arg]
+    """The toy scene (room + cube), its room alone, 4 views, and its photos without / with the cube."""
     cam, room, obj = _scene_with_object()
     scene = GaussianModel.cat([room, obj])
     cams = _views(cam)
-    config = ResidualVoteConfig(enabled=True)
     with torch.no_grad():
         removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
         unchanged = [rasterize(scene, c).color.clamp(0, 1).float() for c in cams]
+    return scene, room, cams, removed, unchanged
+
+
+def test_a_removed_object_is_voted_by_its_residual_and_masked_in_every_view() -> None:
+    scene, room, cams, removed, unchanged = _removal()
+    config = ResidualVoteConfig(enabled=True)
     post, seen = residual_shares(scene, cams, _residuals(scene, cams, removed), config)
     obj_seen = int((seen[len(room) :] > 0).sum())  # the front of the cube: its inner splats are hidden
     assert seen.shape == (len(scene),) and obj_seen > 50, obj_seen
@@ -101,12 +107,7 @@ def test_warped_baseline_photos_and_baseline_judging_keep_the_removal() -> None:
     """The options `references` (post residual: the smallest over the render and warped baseline
     photos) and `judged_in_baseline`: the photos still show the cube, so they explain nothing
     away, and the cube's splats are seen by the baseline photos, so they are still judged."""
-    cam, room, obj = _scene_with_object()
-    scene = GaussianModel.cat([room, obj])
-    cams = _views(cam)
-    with torch.no_grad():
-        removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
-        unchanged = [rasterize(scene, c).color.clamp(0, 1).float() for c in cams]
+    scene, room, cams, removed, unchanged = _removal()
     photos = BaselinePhotos.from_pairs(list(zip(cams, unchanged, strict=True)))
     config = ResidualVoteConfig(references=2, judged_in_baseline=True)
     on = replace(DetectConfig(), residual=config)
