@@ -29,6 +29,7 @@ from scar3d_core.scene.bundle import (
     write_bundle,
 )
 from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.gaussians import spatial_order
 from scar3d_core.scene.imageio import load_image, save_image
 from scar3d_core.scene.ply import read_ply
 from scar3d_core.sfm.align import centre_displacement_px, relative_rotation_deg, umeyama
@@ -138,8 +139,9 @@ def build_baseline(
 
 def import_baseline(ply: str | Path, colmap_dir: str | Path, images_dir: str | Path, out: str | Path,
                     site: str = "site") -> Bundle:  # fmt: skip
-    """A bundle from a 3DGS trained elsewhere: its PLY, its COLMAP model (binary or text) and images."""
-    model = read_ply(ply)
+    """A bundle from a 3DGS trained elsewhere: its PLY, its COLMAP model (binary or text) and images.
+    The Gaussians are stored in `spatial_order`."""
+    model = spatial_order(read_ply(ply))
     sfm = read_sfm_model(colmap_dir)
     if not sfm.cameras:
         raise Scar3dError(f"{colmap_dir}: the COLMAP model has no registered images")

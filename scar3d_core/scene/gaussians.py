@@ -121,3 +121,52 @@ class GaussianModel:
         return GaussianModel(
             **{k: torch.cat([m.parameters()[k] for m in models]) for k in models[0].parameters()}
         )
+
+
+MORTON_BITS = 21
+"""Bits per axis of the Morton code `spatial_order` sorts by (3 x 21 bits fit in a uint64)."""
+
+
+def _spread_bits(v: Tensor) -> Tensor:
+    """Each of the low 21 bits of v [N] (int64) moved to every third bit position."""
+    v = v & 0x1FFFFF
+    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
+                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):  # fmt: skip
+        v = (v | (v << shift)) & mask
+    return v
+
+
+def morton_codes(means: Tensor) -> Tensor:
+    """Morton (Z-order) codes [N] int64 of points [N, 3], quantised over their bounding box."""
+    lo = means.min(dim=0).values
+    span = (means.max(dim=0).values - lo).clamp_min(torch.finfo(means.dtype).tiny)
+    cells = (1 << MORTON_BITS) - 1
+    q = ((means - lo) / span * cells).round().long().clamp(0, cells)
+    return _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << 1) | (_spread_bits(q[:, 2]) << 2)
+
+
+def morton_codes_reference(means: Tensor) -> Tensor:
+    """`morton_codes` bit by bit (slow; for tests)."""
+    lo = means.min(dim=0).values
+    span = (means.max(dim=0).values - lo).clamp_min(torch.finfo(means.dtype).tiny)
+    cells = (1 << MORTON_BITS) - 1
+    q = ((means - lo) / span * cells).round().long().clamp(0, cells).tolist()
+    codes = []
+    for point in q:
+        code = 0
+        for bit in range(MORTON_BITS):
+            for axis in range(3):
+                code |= ((point[axis] >> bit) & 1) << (3 * bit + axis)
+        codes.append(code)
+    return torch.tensor(codes, dtype=torch.int64)
+
+
+def spatial_order(model: GaussianModel) -> GaussianModel:
+    """The same Gaussians sorted along a Morton curve of their means, so that Gaussians near each
+    other in space are near each other in the file. A local change (removing or re-fitting one
+    region) then touches a few contiguous runs of a stored PLY rather than records all through it,
+    and content-addressed storage (`service.versionstore`) shares the rest between versions."""
+    if len(model) == 0:
+        return model
+    order = torch.argsort(morton_codes(model.means.detach()), stable=True)
+    return model.subset(order)

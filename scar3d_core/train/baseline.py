@@ -22,7 +22,7 @@ from torch import Tensor
 from scar3d_core.eval.metrics import ssim_map
 from scar3d_core.render import RasterConfig, rasterize
 from scar3d_core.scene.camera import Camera
-from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases
+from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases, spatial_order
 
 Progress = Callable[[int, int, float], None]
 """progress(iteration, total iterations, loss)"""
@@ -273,7 +273,8 @@ def train_baseline(
     snapshot_every: int = 0,
     masks: list[Tensor | None] | None = None,  # per image [H, W] bool: pixels the loss uses (None: all)
 ) -> TrainResult:
-    """Optimise a 3DGS from SfM points to fit the images. Deterministic for a given seed.
+    """Optimise a 3DGS from SfM points to fit the images. Deterministic for a given seed. The
+    model comes back in `spatial_order`.
 
     `masks` leave pixels out of the loss (a re-fit's stale regions of older photos, `refit.py`).
 
@@ -353,4 +354,6 @@ def train_baseline(
                 progress(step, cfg.iterations, float(loss.detach()))
         if out_of_time:
             break
-    return TrainResult(trainer.model().detach(), step, time.perf_counter() - start - paused, history)
+    # Stored in space order: a later local change then rewrites few chunks of the PLY (versionstore).
+    model = spatial_order(trainer.model().detach())
+    return TrainResult(model, step, time.perf_counter() - start - paused, history)

@@ -16,6 +16,7 @@ import torch
 from sqlalchemy.orm import Session, sessionmaker
 from typer.testing import CliRunner
 
+from scar3d_core.scene.gaussians import spatial_order
 from scar3d_core.scene.ply import write_ply
 from service.cli import app as cli_app
 from service.db import crud
@@ -115,6 +116,25 @@ def test_a_new_version_stores_only_the_chunks_that_changed(storage: Storage, tmp
         streamed = b"".join(iter_file(storage, location, "scene.ply"))
         assert streamed == (folder / "scene.ply").read_bytes()
         assert listing(storage, location)["scene.ply"] == len(streamed)
+
+
+def test_a_local_removal_rewrites_few_chunks_of_a_model_in_space_order(storage: Storage, tmp_path: Path) -> None:
+    """Training leaves a region's Gaussians all through the file; `spatial_order` (what a baseline
+    build stores) keeps them together, so removing one object rewrites a few chunks only."""
+    model = random_model(4, GAUSSIANS, dtype=torch.float32)
+    model.means = torch.rand(GAUSSIANS, 3, generator=torch.Generator().manual_seed(5)) * 4.0
+    new_bytes = {}
+    for name, v1_model in (("training order", model), ("space order", spatial_order(model))):
+        gone = (v1_model.means - torch.tensor([2.0, 1.5, 2.5])).norm(dim=1) < 0.4  # ~0.4% of them
+        v2_model = v1_model.subset(torch.nonzero(~gone).squeeze(1))
+        v1 = _bundle(tmp_path / name / "v1", v1_model, {}, 1)
+        v2 = _bundle(tmp_path / name / "v2", v2_model, {}, 2)
+        store_version(storage, v1, f"sites/{name}/versions/1", None)
+        new_bytes[name] = store_version(storage, v2, f"sites/{name}/versions/2",
+                                        read_files(storage, f"sites/{name}/versions/1")).new_bytes  # fmt: skip
+    ply = (tmp_path / "space order" / "v2" / "scene.ply").stat().st_size
+    assert new_bytes["space order"] < 0.2 * ply, (new_bytes, ply)  # ~4 chunks of ~25
+    assert new_bytes["space order"] * 4 < new_bytes["training order"], new_bytes
 
 
 def test_chunk_boundaries_depend_on_content_only() -> None:
