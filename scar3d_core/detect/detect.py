@@ -127,6 +127,10 @@ class DetectConfig:
     """'depth': compare the depth where transmittance crosses 0.5 (True) or the expected depth."""
     ring_width: int = 6
     """'depth': width in pixels of the ring around a mask component."""
+    depth_area: str = "component"
+    """'depth': the pixels whose depth is compared with the ring around them: 'component' (a
+    component of the mask M that the region supports) or 'footprint' (where the region's selected
+    Gaussians render at least `mask_share` of the pixel; independent of how wide M is)."""
     stage: str = "full"
     """'full'; or a comparison row: '3d' (voting without pruning), '2d' (the masks M only, the
     paper's Feature-Diff), 'pixel' (Pixel-Diff) or 'ssim' (SSIM-Diff)."""
@@ -387,13 +391,21 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
     if not regions:
         return
     steps: list[list[float]] = [[] for _ in regions]
+    if cfg.depth_area not in ("component", "footprint"):
+        raise ValueError(f"unknown depth area {cfg.depth_area!r}: use 'component' or 'footprint'")
     for (labels, count), depth, all_shares in zip(components, depths, shares, strict=True):
         share = all_shares[..., : len(regions)]  # selected Gaussians of each region
-        for c in range(1, count + 1):
-            comp = labels == c
-            support = share[comp].mean(0)
-            best = int(torch.argmax(support))
-            if float(support[best]) < cfg.component_support:
+        if cfg.depth_area == "footprint":
+            areas = [(r, share[..., r] >= cfg.mask_share) for r in range(len(regions))]
+        else:  # each supported component, for the region that renders most of it
+            areas = []
+            for c in range(1, count + 1):
+                comp = labels == c
+                support = share[comp].mean(0)
+                if float(support.max()) >= cfg.component_support:
+                    areas.append((int(torch.argmax(support)), comp))
+        for best, comp in areas:
+            if not bool(comp.any()):
                 continue
             inside, around = depth[comp], depth[ring(comp, cfg.ring_width)]
             inside, around = inside[inside > 0], around[around > 0]
