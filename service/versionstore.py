@@ -3,7 +3,8 @@ chunks named by their SHA-256, and the chunks live once per site under `sites/<i
 version writes only the chunks its base version does not have, so a site's storage grows with what
 changed: the images and SfM model carried over are shared, and `scene.ply` is cut into chunks at
 content-defined boundaries between its Gaussians, so removing an object or appending new Gaussians
-touches only the chunks around them.
+touches only the chunks around them. That needs an object's Gaussians to be near each other in the
+file: training and import store them in space order (`scar3d_core.scene.gaussians.spatial_order`).
 
 Versions stored before this layout (a plain folder with the bundle's files) are still read.
 """
