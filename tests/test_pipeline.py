@@ -14,6 +14,7 @@ from scar3d_core.render import rasterize
 from scar3d_core.scene import look_at
 from scar3d_core.scene.bundle import load_bundle
 from scar3d_core.scene.colmap import write_colmap_text
+from scar3d_core.scene.gaussians import morton_codes
 from scar3d_core.scene.imageio import save_image
 from scar3d_core.scene.random_scene import default_camera, surface_scene
 from tests.scene.test_ply import _reference_ply
@@ -59,6 +60,8 @@ def test_import_renders_like_the_original(tmp_path: Path) -> None:
             expected = rasterize(model, cam).color
             got = rasterize(again.model, again.camera(cam.name)).color
         assert (got - expected).abs().max() < 1e-5
+    codes = morton_codes(again.model.means)
+    assert torch.equal(codes, torch.sort(codes).values)  # imported in space order
 
 
 def test_import_errors(tmp_path: Path) -> None:

@@ -31,7 +31,8 @@ def test_morton_codes_interleave_x_y_z_from_the_lowest_bit() -> None:
 
 def test_spatial_order_is_a_permutation_that_keeps_a_region_in_few_runs() -> None:
     model = random_model(3, 20_000, dtype=torch.float32)
-    model.means = torch.rand(20_000, 3, generator=torch.Generator().manual_seed(4)) * torch.tensor([6.0, 4.0, 3.0])
+    box = torch.tensor([6.0, 4.0, 3.0])
+    model.means = torch.rand(20_000, 3, generator=torch.Generator().manual_seed(4)) * box
     ordered = spatial_order(model)
     assert torch.equal(torch.sort(morton_codes(ordered.means)).values, morton_codes(ordered.means))
     rows = lambda m: sorted(map(tuple, torch.cat([m.means, m.opacity_logits[:, None]], 1).tolist()))  # noqa: E731

@@ -118,7 +118,7 @@ def test_a_new_version_stores_only_the_chunks_that_changed(storage: Storage, tmp
         assert listing(storage, location)["scene.ply"] == len(streamed)
 
 
-def test_a_local_removal_rewrites_few_chunks_of_a_model_in_space_order(storage: Storage, tmp_path: Path) -> None:
+def test_a_local_removal_rewrites_few_chunks_in_space_order(storage: Storage, tmp_path: Path) -> None:
     """Training leaves a region's Gaussians all through the file; `spatial_order` (what a baseline
     build stores) keeps them together, so removing one object rewrites a few chunks only."""
     model = random_model(4, GAUSSIANS, dtype=torch.float32)
@@ -130,8 +130,8 @@ def test_a_local_removal_rewrites_few_chunks_of_a_model_in_space_order(storage: 
         v1 = _bundle(tmp_path / name / "v1", v1_model, {}, 1)
         v2 = _bundle(tmp_path / name / "v2", v2_model, {}, 2)
         store_version(storage, v1, f"sites/{name}/versions/1", None)
-        new_bytes[name] = store_version(storage, v2, f"sites/{name}/versions/2",
-                                        read_files(storage, f"sites/{name}/versions/1")).new_bytes  # fmt: skip
+        base = read_files(storage, f"sites/{name}/versions/1")
+        new_bytes[name] = store_version(storage, v2, f"sites/{name}/versions/2", base).new_bytes
     ply = (tmp_path / "space order" / "v2" / "scene.ply").stat().st_size
     assert new_bytes["space order"] < 0.2 * ply, (new_bytes, ply)  # ~4 chunks of ~25
     assert new_bytes["space order"] * 4 < new_bytes["training order"], new_bytes

@@ -5,6 +5,7 @@ import torch
 from scar3d_core.eval import psnr, ssim
 from scar3d_core.render import rasterize
 from scar3d_core.scene import Camera, look_at
+from scar3d_core.scene.gaussians import morton_codes
 from scar3d_core.scene.random_scene import default_camera, surface_scene
 from scar3d_core.train import TrainConfig, train_baseline
 
@@ -58,6 +59,8 @@ def test_training_fits_the_views_and_is_deterministic() -> None:
     assert after.history[-1]["loss"] < after.history[0]["loss"]
     assert torch.equal(after.model.means, again.model.means)
     assert len(after.model) != len(pts)  # densification and pruning ran
+    codes = morton_codes(after.model.means)
+    assert torch.equal(codes, torch.sort(codes).values)  # stored in space order (few chunks per change)
 
 
 def test_ssim_of_identical_images_is_one() -> None:
