@@ -115,15 +115,17 @@ def test_share_voting_selects_the_masked_object_and_pruning_keeps_it() -> None:
         aggregate_votes(traces, VotingConfig(weighting="magic"))
 
 
-def test_detection_labels_a_removal_and_an_addition() -> None:
+@pytest.mark.parametrize("depth_area", ["component", "footprint"])
+def test_detection_labels_a_removal_and_an_addition(depth_area: str) -> None:
     cam, room, obj = _scene_with_object()
     cams = _views(cam)
     with_obj = GaussianModel.cat([room, obj])
     with torch.no_grad():
         photos_removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
         photos_added = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
-    removal = detect_changes(with_obj, list(zip(cams, photos_removed, strict=True)), DetectConfig())
-    addition = detect_changes(room, list(zip(cams, photos_added, strict=True)), DetectConfig())
+    cfg = DetectConfig(depth_area=depth_area)
+    removal = detect_changes(with_obj, list(zip(cams, photos_removed, strict=True)), cfg)
+    addition = detect_changes(room, list(zip(cams, photos_added, strict=True)), cfg)
     assert removal.objects and all(o.label == "removal" for o in removal.objects), [
         (o.label, o.gaussians, o.box_min, o.box_max) for o in removal.objects
     ]
@@ -140,8 +142,10 @@ def test_detection_labels_a_removal_and_an_addition() -> None:
     # No change at all: no objects, empty masks.
     with torch.no_grad():
         same = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
-    none = detect_changes(room, list(zip(cams, same, strict=True)), DetectConfig())
+    none = detect_changes(room, list(zip(cams, same, strict=True)), cfg)
     assert not none.objects and all(not bool(v.change.any()) for v in none.views)
+    with pytest.raises(ValueError, match="unknown depth area"):
+        detect_changes(with_obj, list(zip(cams, photos_removed, strict=True)), DetectConfig(depth_area="rim"))
 
 
 def test_cluster_splits_distant_groups() -> None:
