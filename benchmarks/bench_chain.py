@@ -26,7 +26,7 @@ import torch
 from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
 from scar3d_core.errors import Scar3dError  # noqa: E402
@@ -210,11 +210,7 @@ def main() -> None:
             f"{r['bound_bytes'] / 1e6:.1f} MB | "
             f"{r['detect_s']} / {r['update_s']} |"
         )
-    lines.append(f"<!-- {MARK}:end -->")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        write_section(args.write, text, MARK)
+    publish(lines, MARK, args.write)
 
 
 if __name__ == "__main__":

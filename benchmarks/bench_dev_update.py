@@ -23,9 +23,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_render import machine, write_section  # noqa: E402
+from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
+from scar3d_core.detect.result import read_result  # noqa: E402
 from scar3d_core.eval.update_eval import UpdateEvalConfig, score_model  # noqa: E402
 from scar3d_core.pipeline import register_batch  # noqa: E402
 from scar3d_core.scene.bundle import Bundle, load_bundle  # noqa: E402
@@ -111,21 +112,20 @@ def main() -> None:
             continue
         regs = _registered(bundle, test_dir)
         cams = [cam for _, cam in regs]
-        truth = [load_image(test_dir / name) for name, _ in regs]
-        changes = [torch.from_numpy(_change(folder / "gt", Path(name).stem)) for name, _ in regs]
-        batch = _registered(bundle, batch_dir)
+        truth = [load_image(test_dir / photo) for photo, _ in regs]
+        changes = [torch.from_numpy(_change(folder / "gt", Path(photo).stem)) for photo, _ in regs]
+        stored = read_result(result)  # the batch as `scar3d detect` registered it
+        batch = stored.views()
         t = time.perf_counter()
-        batch_photos = [load_image(batch_dir / name) for name, _ in batch]
-        pop = finetune(bundle.model, [cam for _, cam in batch], batch_photos, cfg.finetune)
+        pop = finetune(bundle.model, [v[0] for v in batch], [v[1] for v in batch], cfg.finetune)
         pop_s = time.perf_counter() - t
         scores = {
             "baseline": score_model(bundle.model, cams, truth, changes, cfg),
             "ours": score_model(load_bundle(updated).model, cams, truth, changes, cfg),
             "post_on_pre": score_model(pop, cams, truth, changes, cfg),
         }
-        summary = json.loads((result / "result.json").read_text())
         rows[name] = {"scores": scores, "test_views": len(regs), "batch_views": len(batch),
-                      "objects": len(summary.get("objects", [])), "detect_s": round(detect_s, 1),
+                      "objects": len(stored.doc.get("objects", [])), "detect_s": round(detect_s, 1),
                       "update_s": round(update_s, 1), "post_on_pre_s": round(pop_s, 1)}  # fmt: skip
         print(name, json.dumps(rows[name]), flush=True)
     (work / "dev_update.json").write_text(json.dumps(rows, indent=1))
@@ -166,11 +166,7 @@ def main() -> None:
         crop = " / ".join(f"{s[k].get('crop_psnr', float('nan')):.2f}" for k in labels)  # type: ignore[index]
         lines.append(f"| {name} | {r['test_views']} | {r['objects']} | {full} | {crop} | "
                      f"{r['detect_s']} / {r['update_s']} / {r['post_on_pre_s']} |")  # fmt: skip
-    lines.append(f"<!-- {MARK}:end -->")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        write_section(args.write, text, MARK)
+    publish(lines, MARK, args.write)
 
 
 if __name__ == "__main__":

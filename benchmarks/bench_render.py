@@ -184,6 +184,15 @@ def write_section(path: Path, section: str, mark: str = MARK) -> None:
     path.write_text(text)
 
 
+def publish(lines: list[str], mark: str, path: Path | None) -> None:
+    """Close a benchmark's markdown section (`lines` from its start mark on), print it and, with a
+    `path`, write it there (`write_section`)."""
+    text = "\n".join([*lines, f"<!-- {mark}:end -->"]) + "\n"
+    print(text)
+    if path:
+        write_section(path, text, mark)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 from bench_registration import run
-from bench_render import machine, write_section
+from bench_render import machine, publish
 
 MARK = "bench_update"
 
@@ -71,11 +71,7 @@ def main() -> None:
             f"{t_update:.1f} | {s.get('seed', 0):.1f} / {s.get('fit', 0):.1f} / {s.get('select', 0):.1f} | "
             f"{info['removed']} / {info['seeded']} / {info['added']} |"
         )
-    lines.append(f"<!-- {MARK}:end -->")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.write:
-        write_section(args.write, text, MARK)
+    publish(lines, MARK, args.write)
 
 
 if __name__ == "__main__":

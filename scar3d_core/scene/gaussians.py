@@ -136,23 +136,24 @@ def _spread_bits(v: Tensor) -> Tensor:
     return v
 
 
-def morton_codes(means: Tensor) -> Tensor:
-    """Morton (Z-order) codes [N] int64 of points [N, 3], quantised over their bounding box."""
+def _grid_cells(means: Tensor) -> Tensor:
+    """Points [N, 3] as integer cells [N, 3] of a 2^MORTON_BITS grid over their bounding box."""
     lo = means.min(dim=0).values
     span = (means.max(dim=0).values - lo).clamp_min(torch.finfo(means.dtype).tiny)
     cells = (1 << MORTON_BITS) - 1
-    q = ((means - lo) / span * cells).round().long().clamp(0, cells)
+    return ((means - lo) / span * cells).round().long().clamp(0, cells)
+
+
+def morton_codes(means: Tensor) -> Tensor:
+    """Morton (Z-order) codes [N] int64 of points [N, 3], quantised over their bounding box."""
+    q = _grid_cells(means)
     return _spread_bits(q[:, 0]) | (_spread_bits(q[:, 1]) << 1) | (_spread_bits(q[:, 2]) << 2)
 
 
 def morton_codes_reference(means: Tensor) -> Tensor:
-    """`morton_codes` bit by bit (slow; for tests)."""
-    lo = means.min(dim=0).values
-    span = (means.max(dim=0).values - lo).clamp_min(torch.finfo(means.dtype).tiny)
-    cells = (1 << MORTON_BITS) - 1
-    q = ((means - lo) / span * cells).round().long().clamp(0, cells).tolist()
+    """`morton_codes` bit by bit (slow; for tests of the interleaving)."""
     codes = []
-    for point in q:
+    for point in _grid_cells(means).tolist():
         code = 0
         for bit in range(MORTON_BITS):
             for axis in range(3):
