@@ -1,5 +1,8 @@
 """Continual reconstruction (ALGORITHM.md section 6): update the baseline only where it changed.
 
+0. Verify the detected masks against the photos (`verify.py`): keep the pixels where the photo
+   disagrees with the baseline render clearly more than around the mask, and the removal
+   Gaussians whose blending weight falls mostly on such pixels. The steps below use these.
 1. Remove the baseline Gaussians that detection selected for removal regions.
 2. Fit the changed regions from the masked post photos. New Gaussians are seeded at the change
    masks' pixels (a grid of `seed_stride` pixels), on the depth of the unchanged surface around
@@ -35,6 +38,7 @@ from scar3d_core.render import rasterize
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases
+from scar3d_core.update.verify import VerifyConfig, verify
 
 Progress = Callable[[str, float], None]
 
@@ -45,6 +49,9 @@ class UpdateConfig:
 
     iterations: int = 300
     """Optimisation steps of the new Gaussians (one post view per step)."""
+    verify: VerifyConfig = field(default_factory=VerifyConfig)
+    """Step 0: the change pixels are cut down to where the photos disagree with the baseline, and
+    only removal Gaussians on such pixels are deleted (`verify.py`)."""
     max_seconds: float | None = None
     """Stop the optimisation after this many seconds (None: run all iterations)."""
     seed_stride: int = 2
@@ -113,11 +120,12 @@ class UpdateResult:
     added: int  # new Gaussians kept
     iterations: int
     seconds: dict[str, float]
+    verified: dict[str, int] = field(default_factory=dict)  # masked / kept pixels, removals kept
 
     def to_dict(self) -> dict[str, object]:
         seconds = {k: round(v, 3) for k, v in self.seconds.items()}
         return {"removed": self.removed, "seeded": self.seeded, "added": self.added,
-                "iterations": self.iterations, "seconds": seconds}  # fmt: skip
+                "iterations": self.iterations, "verified": self.verified, "seconds": seconds}  # fmt: skip
 
 
 def update_scene(
@@ -134,19 +142,28 @@ def update_scene(
         views: registered post views with addition/removal masks.
         removed: [R] int64 indices into `model` of the Gaussians of removal regions.
     Returns:
-        the updated model: `model` without `removed`, in the same order, then the new Gaussians.
+        the updated model: `model` without the removals the photos support (`config.verify`; all
+        of `removed` when it is off), in the same order, then the new Gaussians.
     """
     cfg = config or UpdateConfig()
     report = progress or (lambda stage, fraction: None)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
+    report("verifying", 0.0)
+    evidence = verify(model.detach(), [v.camera for v in views], [v.photo for v in views],
+                      [v.change for v in views], removed.long(), cfg.verify, cfg.raster)  # fmt: skip
+    views = [replace(v, addition=v.addition & m, removal=v.removal & m)
+             for v, m in zip(views, evidence.masks, strict=True)]  # fmt: skip
+    verified = {"masked_pixels": evidence.masked_pixels, "kept_pixels": evidence.kept_pixels,
+                "removals_kept": evidence.kept_removals}  # fmt: skip
+    seconds["verify"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     keep = torch.ones(len(model), dtype=torch.bool)
-    keep[removed.long()] = False
+    keep[evidence.removed] = False
     base = model.detach().subset(torch.nonzero(keep).squeeze(1))
     changed = [v for v in views if bool(v.change.any())]
     if not changed:
-        seconds["total"] = time.perf_counter() - t0
-        return UpdateResult(base, int((~keep).sum()), 0, 0, 0, seconds)
+        return UpdateResult(base, int((~keep).sum()), 0, 0, 0, seconds, verified)
     report("seeding", 0.05)
     seeds = _seed(base, changed, cfg)
     seconds["seed"] = time.perf_counter() - t0
@@ -159,7 +176,7 @@ def update_scene(
     seconds["select"] = time.perf_counter() - t0
     out = GaussianModel.cat([base, fitted.subset(chosen)])
     report("done", 1.0)
-    return UpdateResult(out, int((~keep).sum()), len(seeds), len(chosen), iterations, seconds)
+    return UpdateResult(out, int((~keep).sum()), len(seeds), len(chosen), iterations, seconds, verified)
 
 
 def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> GaussianModel:

@@ -1,0 +1,130 @@
+"""Photometric evidence for a scene update: change only what the batch photos show has changed.
+
+Detection finds changes in feature space, and some of its mask pixels are pixels the baseline
+already renders as the photo shows them: a false object, or the margin of an oversized mask
+around a real one. Updating those pixels costs the scene: the baseline's Gaussians there came
+from the dense baseline photos, the update's from a handful of batch views, and from any other
+viewpoint the re-fit is worse. On the chain benchmark that is where the unchanged regions drift.
+
+So before the update each view's change mask is cut down to its evidence: the pixels where the
+baseline render and the photo disagree by clearly more than they do on a ring just outside the
+mask's component (the ring carries the local level of render error: texture, blur, lighting).
+The update seeds, fits and selects new Gaussians in the evidence only, and a Gaussian that
+detection selected for removal is deleted only when most of its blending weight in the views
+falls on evidence (`removal_vote`): an object the photos show still standing stays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+from scar3d_core.detect.components import dilate, erode, label, ring
+from scar3d_core.render import rasterize, trace
+from scar3d_core.render.config import RasterConfig
+from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.gaussians import GaussianModel
+
+
+@dataclass(frozen=True)
+class VerifyConfig:
+    """Which of the detected change pixels the update may change (`update/verify.py`)."""
+
+    enabled: bool = True
+    """False: the update changes every pixel of the detected masks (the paper's behaviour)."""
+    blur: int = 1
+    """The per-pixel colour error is averaged over a (2 r + 1) square first (photo noise)."""
+    contrast: float = 1.5
+    """A mask pixel is evidence when its error exceeds this times the mean error on the ring
+    around its mask component ..."""
+    min_error: float = 0.03
+    """... and this mean absolute colour error (RGB in [0, 1]; what a clean render of an
+    unchanged surface reaches)."""
+    ring_width: int = 6
+    """Width in pixels of that ring (pixels of other change components excluded)."""
+    close: int = 2
+    """The evidence is closed (dilated, then eroded) by this radius, filling the gaps where a new
+    surface happens to match the old colour ..."""
+    grow: int = 2
+    """... then dilated by this radius (edges of the change) and cut back to the mask."""
+    min_pixels: int = 20
+    """Evidence components smaller than this are dropped (isolated noisy pixels)."""
+    removal_vote: float = 0.5
+    """A Gaussian selected for removal is deleted when at least this share of its blending weight
+    on the detected masks (summed over the views) falls on evidence; one with no weight on them
+    (hidden in every view) keeps detection's decision."""
+
+
+@dataclass
+class Evidence:
+    """What verification kept of a batch's change masks."""
+
+    masks: list[Tensor]  # per view [H, W] bool: the change pixels the update may change
+    removed: Tensor  # [R'] int64: the removal Gaussians the evidence supports
+    masked_pixels: int  # change pixels before verification, all views
+    kept_pixels: int  # ... and after
+    kept_removals: int  # removal Gaussians kept in the scene (not supported)
+
+
+def evidence_mask(render: Tensor, photo: Tensor, change: Tensor, cfg: VerifyConfig) -> Tensor:
+    """The evidence [H, W] bool inside a change mask [H, W] bool, from the baseline render and the
+    photo ([H, W, 3] in [0, 1])."""
+    err = (render.double() - photo.double()).abs().mean(-1)
+    if cfg.blur > 0:
+        k = 2 * cfg.blur + 1
+        err = F.avg_pool2d(err[None, None], k, stride=1, padding=cfg.blur, count_include_pad=False)[0, 0]
+    labels, count = label(change)
+    strong = torch.zeros_like(change)
+    for c in range(1, count + 1):
+        comp = labels == c
+        around = err[ring(comp, cfg.ring_width) & ~change]
+        level = float(around.mean()) if len(around) else 0.0
+        strong |= comp & (err > max(cfg.contrast * level, cfg.min_error))
+    closed = erode(dilate(strong, cfg.close), cfg.close) & change
+    pieces, n = label(closed)
+    if n:
+        sizes = torch.bincount(pieces.flatten(), minlength=n + 1)
+        closed &= sizes[pieces] >= cfg.min_pixels
+    return dilate(closed, cfg.grow) & change
+
+
+def verify(
+    model: GaussianModel,
+    cameras: list[Camera],
+    photos: list[Tensor],
+    changes: list[Tensor],
+    removed: Tensor,
+    cfg: VerifyConfig,
+    raster: RasterConfig | None = None,
+) -> Evidence:
+    """The evidence of every view and the removal Gaussians it supports.
+
+    Args:
+        model: the baseline G_pre (N Gaussians).
+        cameras, photos: the post views ([H, W, 3] in [0, 1]).
+        changes: per view [H, W] bool, the detected change masks.
+        removed: [R] int64 indices into `model` that detection selected for removal.
+    """
+    total = sum(int(c.sum()) for c in changes)
+    if not cfg.enabled:
+        return Evidence(list(changes), removed, total, total, 0)
+    masks = []
+    for cam, photo, change in zip(cameras, photos, changes, strict=True):
+        if not bool(change.any()):
+            masks.append(change)
+            continue
+        with torch.no_grad():
+            render = rasterize(model, cam, config=raster).color.clamp(0, 1)
+        masks.append(evidence_mask(render, photo, change, cfg))
+    kept = removed
+    if len(removed):
+        on = torch.zeros(len(model), 2, dtype=torch.float64)  # weight on evidence, on the masks
+        for cam, mask, change in zip(cameras, masks, changes, strict=True):
+            if bool(change.any()):
+                on += trace(model, cam, torch.stack([mask, change]).float(), raster).weights.double()
+        ev, det = on[removed, 0], on[removed, 1]
+        kept = removed[(det <= 0) | (ev >= cfg.removal_vote * det)]
+    return Evidence(masks, kept, total, sum(int(m.sum()) for m in masks), len(removed) - len(kept))
