@@ -9,7 +9,8 @@ Layout of the folder (`generate_chain`):
     steps/<k>/images/<cam>.png       post views of state k (k = 1 .. steps)
     steps/<k>/masks/<cam>_addition.png, _removal.png   change of state k against state k - 1
     tests/<k>/<cam>.png, <cam>_unchanged.png           fixed test views of state k; pixels no change
-                                                       up to step k touched (for drift of the rest)
+                                                       up to step k touched, nor its shadow (for drift
+                                                       of the rest)
     chain.json                       the step list: kind, object, and each view's changed fraction
 """
 
@@ -54,9 +55,21 @@ class ChainConfig:
     """Every this many baseline cameras is a test view (drift of the unchanged regions)."""
     supersample: int = 2
     """Colour rays per pixel along each axis."""
-    min_change_fraction: float = 0.01
+    min_change_fraction: float = 0.003
     """A post view is redrawn (up to a limit) until the step's object covers this fraction of it
-    (a robot photographs what it came to inspect; the suite's scenarios use 0.003)."""
+    (a robot photographs what it came to inspect), as in the suite's scenarios. (It was 0.01, which
+    no view of this room's props reached: every change was photographed from wherever the last
+    try stood, some from where they could not be seen.)"""
+    min_showing_views: float = 0.5
+    """A step's change is drawn again (another object, up to `change_tries` draws) unless at least
+    this share of its post views reach `min_change_fraction`: a small object hidden from most
+    views is not a change a robot would be sent to photograph. Undo and move-again are not redrawn."""
+    change_tries: int = 8
+    """Draws of a step's change before the last is kept whatever its views show."""
+    shade_tolerance: float = 0.01
+    """A test pixel counts as unchanged only while its colour stays within this (mean absolute RGB
+    in [0, 1]) of the first state's: a moved object casts its shadow on surfaces no change touched,
+    and an update cannot know that from photos that do not show it."""
     cameras: CameraConfig = field(default_factory=lambda: CameraConfig(pre_views=30, post_views=4))
     """Camera paths and image size (post_views: per step)."""
     layout: LayoutConfig = field(default_factory=LayoutConfig)
@@ -113,26 +126,36 @@ def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Pa
     for k in range(1, cfg.steps + 1):
         before = copy.deepcopy(room)
         kind = cfg.schedule[(k - 1) % len(cfg.schedule)]
-        change = _step_change(kind, room, history, rng, cfg)
+        for attempt in range(cfg.change_tries):
+            if attempt:  # the views could not show the last draw: draw another change
+                room = copy.deepcopy(before)
+            change = _step_change(kind, room, history, rng, cfg)
+            changed_pre = {change.object_id} if change.before is not None else set()
+            changed_post = {change.object_id} if change.after is not None else set()
+            targets = [
+                ((o.box()[0] + o.box()[1]) / 2) for o in (change.before, change.after) if o is not None
+            ]
+
+            def shows(cam: Camera, target: np.ndarray, b: Layout = before, a: Layout = room,
+                      pre: set[int] = changed_pre, post: set[int] = changed_post) -> bool:  # fmt: skip
+                if not covered_by(cam, target, pre_cams, cfg.cameras):
+                    return False
+                small = cam.scaled(cam.width // 4, cam.height // 4)
+                ids_b, ids_a = (
+                    render_view(b.state, small, shade=False).ids,
+                    render_view(a.state, small, shade=False).ids,
+                )
+                add, rem = change_masks(ids_b, ids_a, pre, post)
+                return float((add | rem).mean()) >= cfg.min_change_fraction
+
+            views = targeted_views(
+                room, targets, cfg.cameras.post_views, rng, cfg.cameras, f"s{k:02d}", shows
+            )
+            showing = sum(shows(cam, targets[i % len(targets)]) for i, cam in enumerate(views))
+            if kind in (UNDO, MOVE_AGAIN) or showing >= cfg.min_showing_views * len(views):
+                break
         history.append(change)
         touched.add(change.object_id)
-        changed_pre = {change.object_id} if change.before is not None else set()
-        changed_post = {change.object_id} if change.after is not None else set()
-        targets = [((o.box()[0] + o.box()[1]) / 2) for o in (change.before, change.after) if o is not None]
-
-        def shows(cam: Camera, target: np.ndarray, b: Layout = before, pre: set[int] = changed_pre,
-                  post: set[int] = changed_post) -> bool:  # fmt: skip
-            if not covered_by(cam, target, pre_cams, cfg.cameras):
-                return False
-            small = cam.scaled(cam.width // 4, cam.height // 4)
-            ids_b, ids_a = (
-                render_view(b.state, small, shade=False).ids,
-                render_view(room.state, small, shade=False).ids,
-            )
-            add, rem = change_masks(ids_b, ids_a, pre, post)
-            return float((add | rem).mean()) >= cfg.min_change_fraction
-
-        views = targeted_views(room, targets, cfg.cameras.post_views, rng, cfg.cameras, f"s{k:02d}", shows)
         fractions = {}
         for cam in views:
             after = render_view(room.state, cam, cfg.supersample, True, True)
@@ -158,8 +181,10 @@ def _write_tests(folder: Path, room: Layout, tests: list[Camera], first: object,
     """The test views of the room's state and the pixels no change so far has touched."""
     for cam in tests:
         now = render_view(room.state, cam, cfg.supersample, True, True)
-        ids_first = render_view(first, cam, shade=False).ids  # type: ignore[arg-type]
+        was = render_view(first, cam, cfg.supersample, True, True)  # type: ignore[arg-type]
         hit = sorted(touched)
-        unchanged = (ids_first == now.ids) & ~np.isin(now.ids, hit) & ~np.isin(ids_first, hit)
+        unchanged = (was.ids == now.ids) & ~np.isin(now.ids, hit) & ~np.isin(was.ids, hit)
+        lit = np.abs(np.asarray(now.image, dtype=np.float64) - np.asarray(was.image, dtype=np.float64))
+        unchanged &= lit.reshape(*unchanged.shape, -1).mean(-1) <= cfg.shade_tolerance
         _save_png(folder / f"{cam.name}.png", now.image)  # type: ignore[arg-type]
         _save_png(folder / f"{cam.name}_unchanged.png", unchanged)

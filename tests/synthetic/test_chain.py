@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
-import numpy as np
+import json
+from pathlib import Path
 
-from scar3d_core.synthetic.chain import MOVE_AGAIN, UNDO, ChainConfig, _step_change
+import numpy as np
+from PIL import Image
+
+from scar3d_core.synthetic.cameras import CameraConfig
+from scar3d_core.synthetic.chain import MOVE_AGAIN, UNDO, ChainConfig, _step_change, generate_chain
 from scar3d_core.synthetic.layout import make_layout
 
 
@@ -30,3 +35,24 @@ def test_a_chain_undoes_a_removal_and_moves_a_translated_object_again() -> None:
     assert undone2.object_id == removed.object_id and undone2.after == removed.before
     ids = {o.id for o in room.state.objects}
     assert removed.object_id in ids and inserted.object_id not in ids
+
+
+def test_every_step_is_photographed_where_its_change_shows(tmp_path: Path) -> None:
+    """The first draw of step 1 (a small L-block) shows in 1 of 4 views; the step draws another."""
+    cfg = ChainConfig(steps=2, supersample=1, cameras=CameraConfig(pre_views=4, post_views=4))
+    doc = json.loads((generate_chain(tmp_path, cfg) / "chain.json").read_text())
+    for step in doc["steps"]:
+        shown = [f >= cfg.min_change_fraction for f in step["views"].values()]
+        assert sum(shown) >= cfg.min_showing_views * len(shown), step
+    # A test view's unchanged pixels look as they did at first (no shadow of a moved object either).
+    for k in (1, 2):
+        for name in doc["tests"]:
+            keep = np.asarray(Image.open(tmp_path / "tests" / str(k) / f"{name}_unchanged.png")) > 127
+            now, was = (np.asarray(Image.open(tmp_path / "tests" / str(j) / f"{name}.png"), np.float64) / 255
+                        for j in (k, 0))  # fmt: skip
+            assert keep.mean() > 0.5
+            assert np.abs(now - was).mean(-1)[keep].max() <= cfg.shade_tolerance + 1.5 / 255
+    first = ChainConfig(steps=1, supersample=1, min_showing_views=0.0, cameras=cfg.cameras)
+    plain = json.loads((generate_chain(tmp_path / "plain", first) / "chain.json").read_text())["steps"][0]
+    assert plain["object"] != doc["steps"][0]["object"]
+    assert sum(f >= cfg.min_change_fraction for f in plain["views"].values()) < 2, plain
