@@ -4,8 +4,8 @@ content-addressed storage. Per step: detection F1 against the ground truth, regi
 and error, PSNR of the regions no change touched (the updated scene against the first version,
 on fixed test views), storage used.
 
-    python benchmarks/bench_chain.py --work /tmp/chain [--steps 20] [--iterations 400]
-        [--write docs/benchmarks.md]
+    python benchmarks/bench_chain.py --work /tmp/chain [--steps 20] [--iterations 1500]
+        [--write docs/benchmarks.md] [--keep]
 
 The pipeline runs as a batch job runs it (scar3d_core.pipeline.detect_batch, update_bundle) with
 the default configuration; versions are stored with service.versionstore as the service stores
@@ -85,8 +85,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--work", type=Path, required=True)
     parser.add_argument("--steps", type=int, default=20)
-    parser.add_argument("--iterations", type=int, default=400)
+    parser.add_argument("--iterations", type=int, default=1500)
     parser.add_argument("--write", type=Path, default=None)
+    parser.add_argument(
+        "--keep",
+        action="store_true",
+        help="keep every version's bundle and change result under --work (to replay a step)",
+    )
     args = parser.parse_args()
     work = args.work
     chain = work / "chain"
@@ -173,9 +178,10 @@ def main() -> None:
                "detect_s": round(detect_s, 1), "update_s": round(update_s, 1)}  # fmt: skip
         rows.append(row)
         print(json.dumps(row), flush=True)
-        if bundle.name != "v1":
-            shutil.rmtree(bundle, ignore_errors=True)
-        shutil.rmtree(result, ignore_errors=True)
+        if not args.keep:
+            if bundle.name != "v1":
+                shutil.rmtree(bundle, ignore_errors=True)
+            shutil.rmtree(result, ignore_errors=True)
         bundle = nxt
     (work / "chain_results.json").write_text(
         json.dumps({"base_unchanged_psnr": base_photo, "rows": rows}, indent=1)
@@ -191,8 +197,8 @@ def main() -> None:
         "batch's views folded into the registration model, `scar3d_core/sfm/fold.py`), every "
         "version stored content-addressed (`service/versionstore.py`). Registered (on v1): the batch's "
         "photos registered against the chain's latest version (against version 1). Unchanged-region PSNR: "
-        f"the version's render against the test photo on the pixels no change so far touched ({len(tests)} "
-        "of the baseline's own views, so drift and not generalisation; version 1: "
+        "the version's render against the test photo on the pixels no change so far touched or shaded "
+        f"({len(tests)} of the baseline's own views, so drift and not generalisation; version 1: "
         f"{base_photo:.2f} dB); vs v1: against version 1's render on the same pixels. Storage bound: 1.5 x "
         "(first bundle + the batches' photos + 248 B per removed or added Gaussian). Generating the room: "
         f"{gen_s:.0f} s.",

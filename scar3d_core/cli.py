@@ -451,24 +451,38 @@ def update(
     result: Annotated[Path, typer.Argument(help="Result folder of `scar3d detect` on that version.")],
     out: Annotated[Path, typer.Option(help="Folder of the new scene version to create.")],
     iterations: Annotated[
-        int, typer.Option(min=0, help="Optimisation steps of the new Gaussians (UpdateConfig.iterations).")
-    ] = 300,
+        int | None,
+        typer.Option(
+            min=0, help="Optimisation steps of the new Gaussians (default: UpdateConfig.iterations)."
+        ),
+    ] = None,
     max_seconds: Annotated[float | None, typer.Option(help="Stop fitting after this many seconds.")] = None,
     fold: Annotated[
         bool,
         typer.Option(help="Fold the batch's views into the registration model (FoldConfig.enabled)."),
     ] = True,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON file of the UpdateConfig fields that differ from the defaults (the 'update' "
+            'part of the service\'s SCAR3D_PIPELINE_CONFIG), e.g. {"verify": {"enabled": false}}; '
+            "--iterations and --max-seconds override it when given."
+        ),
+    ] = None,
 ) -> None:
     """Update the scene only where it changed and write it as the next version (parent: BUNDLE)."""
     from dataclasses import replace
 
+    from scar3d_core.configio import load_config
     from scar3d_core.pipeline import update_bundle
     from scar3d_core.sfm.fold import FoldConfig
     from scar3d_core.update import UpdateConfig
 
-    cfg = replace(UpdateConfig(), iterations=iterations, max_seconds=max_seconds)
     bar = _Bar("update")
     try:
+        cfg = load_config(UpdateConfig, config)
+        cfg = replace(cfg, iterations=cfg.iterations if iterations is None else iterations,
+                      max_seconds=cfg.max_seconds if max_seconds is None else max_seconds)  # fmt: skip
         done, new = update_bundle(bundle, result, out, cfg, progress=bar, fold=FoldConfig(enabled=fold))
     except (Scar3dError, ValueError) as exc:
         bar.close()
@@ -477,6 +491,10 @@ def update(
     timing = ", ".join(f"{k} {v:.1f} s" for k, v in done.seconds.items())
     typer.echo(f"removed {done.removed} Gaussians, added {done.added} (of {done.seeded} seeded) in "
                f"{done.iterations} steps; {timing}; wrote version {new.version} to {out}")  # fmt: skip
+    checked = done.verified
+    if checked.get("masked_pixels"):
+        typer.echo(f"verified against the photos: {checked['kept_pixels']} of {checked['masked_pixels']} "
+                   f"change pixels updated, {checked['removals_kept']} removal Gaussians kept")  # fmt: skip
     folded = new.manifest.get("update", {}).get("fold")
     if folded:
         typer.echo(f"folded {folded['views']} views into the registration model: {folded['new_points']} new "

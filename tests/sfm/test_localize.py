@@ -210,9 +210,27 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     ), [(r.reason, r.neighbors) for r in again_regs]
     with np.load(out / "gaussians.npz") as arrays:
         removed = {int(i) for k in arrays.files for i in arrays[k]}
-    keep = torch.tensor([i for i in range(len(bundle.model)) if i not in removed])
-    for name, value in bundle.model.subset(keep).parameters().items():
-        assert torch.equal(new.model.parameters()[name][: len(keep)], value), name
+    # Every baseline Gaussian is either deleted (detection selected it and the photos support it,
+    # `update/verify.py`) or copied bit for bit, in its order; the new Gaussians follow.
+    record = new.manifest["update"]
+    assert 0 <= record["removed"] <= len(removed) and record["verified"]["masked_pixels"] > 0
+    rows = lambda m: torch.cat([v.reshape(len(m), -1) for v in m.parameters().values()], 1).numpy()  # noqa: E731
+    old_rows, new_rows = rows(bundle.model), rows(new.model)[: len(bundle.model) - record["removed"]]
+    j = 0  # new_rows is a subsequence of old_rows, in order
+    for row in old_rows:
+        if j < len(new_rows) and np.array_equal(row, new_rows[j]):
+            j += 1
+    assert j == len(new_rows)
+    kept = {old_rows[i].tobytes() for i in range(len(old_rows)) if i not in removed}
+    assert kept <= {r.tobytes() for r in new_rows}  # nothing detection kept is lost
+    unverified = tmp_path / "update.json"
+    unverified.write_text(json.dumps({"verify": {"enabled": False}, "iterations": 5}))
+    v2b = tmp_path / "v2b"
+    plain = CliRunner().invoke(app, ["update", str(bundle.root), str(out), "--out", str(v2b), "--config",
+                                     str(unverified), "--no-fold"])  # fmt: skip
+    assert plain.exit_code == 0, plain.output
+    plain_record = load_bundle(v2b).manifest["update"]
+    assert plain_record["removed"] == len(removed) and plain_record["iterations"] == 5, plain_record
     stale = CliRunner().invoke(app, ["update", str(v2), str(out), "--out", str(tmp_path / "v3")])
     assert stale.exit_code == 2 and "computed against version 1" in stale.output
 

@@ -17,13 +17,19 @@ def _object_masks(with_obj: GaussianModel, n_room: int, cams):  # type: ignore[n
     return [render_values(with_obj, c, values)[0][..., 0] > 0.5 for c in cams]
 
 
-def test_a_removal_deletes_the_object_and_keeps_the_rest_bit_for_bit() -> None:
+def removal_case():  # type: ignore[no-untyped-def]
+    """The toy room with its cube, photographed without it: (room, cube, room + cube, cameras,
+    photos [H, W, 3], the cube's masks [H, W] bool)."""
     cam, room, obj = _scene_with_object()
     with_obj = GaussianModel.cat([room, obj])
     cams = _views(cam)
     with torch.no_grad():
         photos = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
-    masks = _object_masks(with_obj, len(room), cams)
+    return room, obj, with_obj, cams, photos, _object_masks(with_obj, len(room), cams)
+
+
+def test_a_removal_deletes_the_object_and_keeps_the_rest_bit_for_bit() -> None:
+    room, obj, with_obj, cams, photos, masks = removal_case()
     views = [UpdateView(c, p, torch.zeros_like(m), m) for c, p, m in zip(cams, photos, masks, strict=True)]
     removed = torch.arange(len(room), len(with_obj))
     out = update_scene(with_obj, views, removed, FAST)

@@ -5,11 +5,11 @@ from dataclasses import replace
 import torch
 
 from scar3d_core.detect.components import dilate
-from scar3d_core.render import rasterize, render_values, trace
-from scar3d_core.scene.gaussians import GaussianModel
+from scar3d_core.render import rasterize, trace
 from scar3d_core.update import UpdateConfig, UpdateView, update_scene
 from scar3d_core.update.verify import VerifyConfig, evidence_mask, verify
 from tests.detect.test_detect import _scene_with_object, _views
+from tests.update.test_update import removal_case
 
 FAST = UpdateConfig(iterations=60)
 
@@ -38,26 +38,13 @@ def test_evidence_keeps_the_changed_patch_and_drops_a_false_mask_and_the_margin(
     assert int(margin.sum()) > 0.5 * int(oversized.sum())
 
 
-def _object_masks(with_obj: GaussianModel, n_room: int, cams):  # type: ignore[no-untyped-def]
-    values = torch.zeros(len(with_obj), 1)
-    values[n_room:] = 1.0
-    return [render_values(with_obj, c, values)[0][..., 0] > 0.5 for c in cams]
-
-
 def _false_removal():  # type: ignore[no-untyped-def]
     """The object removed, and a false removal detected on the room beside it: masks and the
     Gaussians detection would delete (the object's, then the room's under the false mask)."""
-    cam, room, obj = _scene_with_object()
-    with_obj = GaussianModel.cat([room, obj])
-    cams = _views(cam)
-    with torch.no_grad():
-        photos = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
-    masks = _object_masks(with_obj, len(room), cams)
-    h, w = cam.height, cam.width
+    room, _, with_obj, cams, photos, masks = removal_case()
+    h, w = cams[0].height, cams[0].width
     false = _box(h, w, h // 2 - 8, h // 2 + 8, 4, 20)
-    values = torch.zeros(len(with_obj), 1)
-    values[: len(room)] = 1.0
-    under = []  # room Gaussians whose weight falls mostly inside the false box in every view
+    under = []  # room Gaussians whose centre falls inside the false box in every view
     for c in cams:
         uv, z = c.project(with_obj.means.double())
         x, y = uv[:, 0].round().long(), uv[:, 1].round().long()
