@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from dataclasses import replace
@@ -107,8 +108,9 @@ def main() -> None:
         for name, _ in configs:
             r = row[name]
             assert isinstance(r, dict)
-            cells.append(f"{r['untouched_db']:+.2f} / {r['touched_db']:+.2f} ({r['kept_pixels']} of "
-                         f"{r['masked_pixels']} px)")  # fmt: skip
+            touched = "-" if math.isnan(r["touched_db"]) else f"{r['touched_db']:+.2f}"  # none touched yet
+            kept = f"{r['kept_pixels']} of {r['masked_pixels']} px"
+            cells.append(f"{r['untouched_db']:+.2f} / {touched} ({kept})")
         lines.append(f"| {row['step']} | {row['objects']} | " + " | ".join(cells) + " |")
     publish(lines, MARK, args.write)
 
