@@ -136,8 +136,12 @@ def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Pa
                 ((o.box()[0] + o.box()[1]) / 2) for o in (change.before, change.after) if o is not None
             ]
 
+            shown: dict[str, bool] = {}  # per camera name: did its last candidate show the change
+
             def shows(cam: Camera, target: np.ndarray, b: Layout = before, a: Layout = room,
-                      pre: set[int] = changed_pre, post: set[int] = changed_post) -> bool:  # fmt: skip
+                      pre: set[int] = changed_pre, post: set[int] = changed_post,
+                      seen: dict[str, bool] = shown) -> bool:  # fmt: skip
+                seen[cam.name] = False
                 if not covered_by(cam, target, pre_cams, cfg.cameras):
                     return False
                 small = cam.scaled(cam.width // 4, cam.height // 4)
@@ -146,12 +150,13 @@ def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Pa
                     render_view(a.state, small, shade=False).ids,
                 )
                 add, rem = change_masks(ids_b, ids_a, pre, post)
-                return float((add | rem).mean()) >= cfg.min_change_fraction
+                seen[cam.name] = float((add | rem).mean()) >= cfg.min_change_fraction
+                return seen[cam.name]
 
             views = targeted_views(
                 room, targets, cfg.cameras.post_views, rng, cfg.cameras, f"s{k:02d}", shows
             )
-            showing = sum(shows(cam, targets[i % len(targets)]) for i, cam in enumerate(views))
+            showing = sum(shown.get(cam.name, False) for cam in views)  # the views kept were tried last
             if kind in (UNDO, MOVE_AGAIN) or showing >= cfg.min_showing_views * len(views):
                 break
         history.append(change)
