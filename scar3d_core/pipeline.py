@@ -359,7 +359,9 @@ def update_bundle(
     if not views:
         raise Scar3dError(f"{result_dir} holds no registered view with its photo; nothing to update from")
     report = progress or (lambda stage, fraction: None)
-    update = update_scene(model, views, result.removed, config, lambda s, f: report(s, 0.9 * f))
+    update = update_scene(
+        model, views, result.removed, config, lambda s, f: report(s, 0.9 * f), anchors=list(bundle.cameras)
+    )
     record: dict[str, Any] = {
         "result": str(result_dir),
         **update.to_dict(),

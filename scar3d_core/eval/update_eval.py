@@ -110,7 +110,7 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
             views = [UpdateView(v.camera, p, v.addition, v.removal) for v, p in pairs]
             parts = [ids for _, ids in removal_gaussians(detection)]
             removed = torch.unique(torch.cat(parts)) if parts else torch.zeros(0, dtype=torch.int64)
-            result = update_scene(bundle.model, views, removed, cfg.update)
+            result = update_scene(bundle.model, views, removed, cfg.update, anchors=list(bundle.cameras))
             models[row] = result.model
             extra["ours"] = result.to_dict()
         elif row == "post_on_pre":

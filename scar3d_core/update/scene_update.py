@@ -3,17 +3,23 @@
 0. Verify the detected masks against the photos (`verify.py`): keep the pixels where the photo
    disagrees with the baseline render clearly more than around the mask, and the removal
    Gaussians whose blending weight falls mostly on such pixels. The steps below use these.
-1. Remove the baseline Gaussians that detection selected for removal regions.
+1. Remove the baseline Gaussians that detection selected for removal regions. Their footprint
+   (`footprint.py`) is read first: the ring of pixels around the object that they drew in part,
+   in the post views and in the baseline views that see them best (the anchors).
 2. Fit the changed regions from the masked post photos. New Gaussians are seeded at the change
    masks' pixels (a grid of `seed_stride` pixels), on the depth of the unchanged surface around
    each mask component (for an addition: the surface it stands on or in front of; for a removal:
    what the object hid), with the photo's colour. Only these new Gaussians are optimised; the
    baseline's stay frozen, and the loss is restricted to the (dilated) change masks of each view,
    rendered in a window around them (the camera cropped to the masks' box) so a step costs a
-   fraction of a full render.
+   fraction of a full render. Where a removal's ring is, in the post views and the anchors,
+   the target is the baseline's render before the removal, and more new Gaussians are seeded on
+   the anchors' rings: what the removed Gaussians drew around the object is drawn again.
 3. The new Gaussians are then chosen by the same voting and pruning as detection: a Gaussian is
    kept when most of its blending weight in the post views falls inside the change masks and its
    centre is inside them in the views that see it. Those that drifted elsewhere are dropped.
+   The ring's seeds are judged the same way over the post views and the anchors, with the
+   footprints as masks.
 
 The baseline Gaussians that survive step 1 come out bit-for-bit identical: they are never
 optimised, only copied, and the new ones are appended after them.
@@ -38,6 +44,7 @@ from scar3d_core.render import rasterize
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases
+from scar3d_core.update.footprint import Footprint, FootprintConfig, anchor_cameras, footprint
 from scar3d_core.update.verify import VerifyConfig, verify
 
 Progress = Callable[[str, float], None]
@@ -52,6 +59,9 @@ class UpdateConfig:
     verify: VerifyConfig = field(default_factory=VerifyConfig)
     """Step 0: the change pixels are cut down to where the photos disagree with the baseline, and
     only removal Gaussians on such pixels are deleted (`verify.py`)."""
+    footprint: FootprintConfig = field(default_factory=FootprintConfig)
+    """What removed Gaussians drew around their object is fitted again, in the post views and in
+    the baseline views that see them best (`footprint.py`)."""
     max_seconds: float | None = None
     """Stop the optimisation after this many seconds (None: run all iterations)."""
     seed_stride: int = 2
@@ -134,6 +144,7 @@ def update_scene(
     removed: Tensor,
     config: UpdateConfig | None = None,
     progress: Progress | None = None,
+    anchors: list[Camera] | None = None,
 ) -> UpdateResult:
     """G_post from G_pre, the post views with their change masks, and the Gaussians to remove.
 
@@ -141,6 +152,8 @@ def update_scene(
         model: the baseline G_pre (N Gaussians).
         views: registered post views with addition/removal masks.
         removed: [R] int64 indices into `model` of the Gaussians of removal regions.
+        anchors: the baseline's own cameras (e.g. its photos'); up to `config.footprint.anchor_views`
+            of them keep the baseline's render around removed objects (None: the post views only).
     Returns:
         the updated model: `model` without the removals the photos support (`config.verify`; all
         of `removed` when it is off), in the same order, then the new Gaussians.
@@ -165,23 +178,63 @@ def update_scene(
     if not changed:
         return UpdateResult(base, int((~keep).sum()), 0, 0, 0, seconds, verified)
     report("seeding", 0.05)
-    seeds = _seed(base, changed, cfg)
+    feet: list[Footprint | None] = [None] * len(changed)
+    rings: list[Footprint] = []
+    if cfg.footprint.enabled and bool((~keep).any()):
+        gone = ~keep
+        feet = [footprint(model, v.camera, gone, cfg.footprint, cfg.raster) for v in changed]
+        chosen_anchors = anchor_cameras(model, torch.nonzero(gone).squeeze(1), anchors or [],
+                                        cfg.footprint.anchor_views)  # fmt: skip
+        rings = [f for f in (footprint(model, c, gone, cfg.footprint, cfg.raster) for c in chosen_anchors)
+                 if bool(f.ring.any())]  # fmt: skip
+    seeds, fills = _seed(base, changed, cfg)
+    ring_seeds = _seed_rings(base, rings, cfg)
     seconds["seed"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    fitted, iterations = _fit(base, seeds, changed, cfg, lambda f: report("fitting", 0.1 + 0.8 * f))
+    windows = _windows(base, changed, feet, rings, cfg)
+    fitted, iterations = _fit(base, GaussianModel.cat([seeds, ring_seeds]), windows, cfg,
+                              lambda f: report("fitting", 0.1 + 0.8 * f))  # fmt: skip
     seconds["fit"] = time.perf_counter() - t0
     report("selecting", 0.9)
     t0 = time.perf_counter()
-    chosen = _select(base, fitted, changed, cfg)
+    post = [(v.camera, v.change | (f.ring if f is not None else torch.zeros_like(v.change)))
+            for v, f in zip(changed, feet, strict=True)]  # fmt: skip
+    if rings:  # what fills a removal must stay inside its footprint in the anchors too
+        judges = post + [(f.camera, f.ring | f.object) for f in rings]
+        filling = torch.cat([torch.nonzero(fills).squeeze(1), torch.arange(len(seeds), len(fitted))])
+        chosen = torch.cat([_select(base, fitted, post, torch.nonzero(~fills).squeeze(1), cfg),
+                            _select(base, fitted, judges, filling, cfg)])  # fmt: skip
+    else:
+        chosen = _select(base, fitted, post, torch.arange(len(fitted)), cfg)
     seconds["select"] = time.perf_counter() - t0
     out = GaussianModel.cat([base, fitted.subset(chosen)])
     report("done", 1.0)
-    return UpdateResult(out, int((~keep).sum()), len(seeds), len(chosen), iterations, seconds, verified)
+    return UpdateResult(out, int((~keep).sum()), len(fitted), len(chosen), iterations, seconds, verified)
 
 
-def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> GaussianModel:
-    """New Gaussians on a grid of each view's change-mask pixels, at the surrounding surface's depth."""
+def _seed_rings(base: GaussianModel, rings: list[Footprint], cfg: UpdateConfig) -> GaussianModel:
+    """New Gaussians on a grid of each anchor's ring, at the depth of the surface the baseline
+    renders there without the removed Gaussians, with the colour it rendered there before."""
     means, colors, scales = [], [], []
+    s = cfg.seed_stride
+    for ring_view in rings:
+        cam = ring_view.camera
+        with torch.no_grad():
+            ren = rasterize(base, cam, config=cfg.raster)
+        depth = surface_depth(ren).double()
+        pick = grid(ring_view.ring, s) & ring_view.ring & (ren.alpha >= cfg.opaque_alpha) & (depth > 0)
+        if not bool(pick.any()):
+            continue
+        means.append(backproject(cam, depth)[pick])
+        colors.append(ring_view.before[pick].double())
+        scales.append(depth[pick] * s * cfg.seed_scale / cam.fx)
+    return _gaussians(base, means, colors, scales, cfg)
+
+
+def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tuple[GaussianModel, Tensor]:
+    """New Gaussians on a grid of each view's change-mask pixels, at the surrounding surface's depth;
+    and [S] bool: which were seeded on removal pixels (they fill what a removed object hid)."""
+    means, colors, scales, fills = [], [], [], []
     s = cfg.seed_stride
     for view in views:
         cam = view.camera
@@ -209,8 +262,16 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Ga
                 points[additions] = hull_search(cam, points[additions], others, cfg.hull)[0]
             seed_depth[pick] = cam.project(points)[1]
         means.append(points)
+        fills.append(~additions)
         colors.append(view.photo[pick].double())
         scales.append(seed_depth[pick] * s * cfg.seed_scale / cam.fx)
+    fill = torch.cat(fills) if fills else torch.zeros(0, dtype=torch.bool)
+    return _gaussians(base, means, colors, scales, cfg), fill
+
+
+def _gaussians(base: GaussianModel, means: list[Tensor], colors: list[Tensor], scales: list[Tensor],
+               cfg: UpdateConfig) -> GaussianModel:  # fmt: skip
+    """Isotropic new Gaussians of `base`'s kind at points [P, 3] with colours [P, 3] and sizes [P]."""
     if not means:
         return base.subset(torch.zeros(0, dtype=torch.int64))
     pts, rgb, size = torch.cat(means), torch.cat(colors), torch.cat(scales)
@@ -257,28 +318,59 @@ def crop_camera(camera: Camera, mask: Tensor, margin: int) -> tuple[Camera, tupl
     return crop, (y0, y1, x0, x1)
 
 
-def _fit(base: GaussianModel, seeds: GaussianModel, views: list[UpdateView], cfg: UpdateConfig,
-         report: Callable[[float], None]) -> tuple[GaussianModel, int]:  # fmt: skip
-    """Optimise the seeds against the masked photos with the baseline frozen (seeds outside every
-    window only move through the selection afterwards)."""
-    if len(seeds) == 0 or cfg.iterations <= 0:
-        return seeds, 0
-    crops = []  # one window per connected part of each view's loss region
-    for view in views:
-        region = dilate(view.change, cfg.loss_dilation)
-        labels, count = label(region)
-        for c in range(1, count + 1):
-            cam, (y0, y1, x0, x1) = crop_camera(view.camera, labels == c, cfg.crop_margin)
-            with torch.no_grad():  # the frozen Gaussians that reach the window
-                seen = rasterize(base, cam, config=cfg.raster).visible
-            frozen = base.subset(torch.nonzero(seen).squeeze(1))
+Window = tuple[Camera, Tensor, Tensor, GaussianModel]
+"""(cropped camera, target [h, w, 3], loss weight [h, w], the frozen Gaussians that reach it)."""
+
+
+def _windows(base: GaussianModel, views: list[UpdateView], feet: list[Footprint | None],
+             rings: list[Footprint], cfg: UpdateConfig) -> list[Window]:  # fmt: skip
+    """The fitting windows: one per connected part of each post view's loss region (the dilated
+    change mask and the removal's ring) and of each anchor's footprint. The target is the photo
+    on the change mask and, elsewhere, the baseline's render before the removal; an anchor's
+    object pixels do not count."""
+    out: list[Window] = []
+    for view, foot in zip(views, feet, strict=True):
+        inside = dilate(view.change, cfg.loss_dilation)
+        region = inside if foot is None else inside | foot.ring
+        out += _crops(base, view.camera, region, foot, torch.where(inside, 1.0, cfg.outside_weight),
+                      inside, view.photo, cfg)  # fmt: skip
+    for ring_view in rings:
+        weight = torch.where(ring_view.object, 0.0, torch.where(ring_view.ring, 1.0, cfg.outside_weight))
+        out += _crops(base, ring_view.camera, ring_view.ring | ring_view.object, ring_view, weight,
+                      torch.zeros_like(ring_view.ring), ring_view.before, cfg)  # fmt: skip
+    return out
+
+
+def _crops(base: GaussianModel, camera: Camera, region: Tensor, foot: Footprint | None, weight: Tensor,
+           inside: Tensor, photo: Tensor, cfg: UpdateConfig) -> list[Window]:  # fmt: skip
+    """Windows over the connected parts of `region` [H, W] bool: target `photo` [H, W, 3] on
+    `inside` [H, W] bool, elsewhere the render before the removal (`foot`; None: nothing was
+    removed, the baseline's render), loss `weight` [H, W]."""
+    out: list[Window] = []
+    labels, count = label(region)
+    for c in range(1, count + 1):
+        cam, (y0, y1, x0, x1) = crop_camera(camera, labels == c, cfg.crop_margin)
+        with torch.no_grad():  # the frozen Gaussians that reach the window
+            seen = rasterize(base, cam, config=cfg.raster).visible
+        frozen = base.subset(torch.nonzero(seen).squeeze(1))
+        if foot is None:
             with torch.no_grad():
                 before = rasterize(frozen, cam, config=cfg.raster).color
-            inside = region[y0:y1, x0:x1]
-            target = torch.where(inside[..., None], view.photo[y0:y1, x0:x1].to(base.dtype), before)
-            weight = torch.where(inside, 1.0, cfg.outside_weight).to(base.dtype)
-            crops.append((cam, target, weight, frozen))
-    depth = float(torch.linalg.norm(seeds.means - views[0].camera.center.to(seeds.dtype), dim=1).median())
+        else:
+            before = foot.before[y0:y1, x0:x1].to(base.dtype)
+        target = torch.where(inside[y0:y1, x0:x1, None], photo[y0:y1, x0:x1].to(base.dtype), before)
+        out.append((cam, target, weight[y0:y1, x0:x1].to(base.dtype), frozen))
+    return out
+
+
+def _fit(base: GaussianModel, seeds: GaussianModel, crops: list[Window], cfg: UpdateConfig,
+         report: Callable[[float], None]) -> tuple[GaussianModel, int]:  # fmt: skip
+    """Optimise the seeds in the windows with the baseline frozen (seeds outside every window only
+    move through the selection afterwards)."""
+    if len(seeds) == 0 or cfg.iterations <= 0 or not crops:
+        return seeds, 0
+    centre = crops[0][0].center.to(seeds.dtype)
+    depth = float(torch.linalg.norm(seeds.means - centre, dim=1).median())
     params, opt = adam_over(seeds, {"means": cfg.lr_means * depth, "quats": cfg.lr_quats,
                                     "log_scales": cfg.lr_scales, "opacity_logits": cfg.lr_opacity,
                                     "sh": cfg.lr_sh_dc})  # fmt: skip
@@ -301,15 +393,17 @@ def _fit(base: GaussianModel, seeds: GaussianModel, views: list[UpdateView], cfg
     return GaussianModel(**{k: v.detach() for k, v in params.items()}), done
 
 
-def _select(base: GaussianModel, fitted: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> Tensor:
-    """Indices [K] into `fitted` of the new Gaussians chosen by voting and pruning with the change masks."""
-    if len(fitted) == 0:
+def _select(base: GaussianModel, fitted: GaussianModel, judges: list[tuple[Camera, Tensor]],
+            candidates: Tensor, cfg: UpdateConfig) -> Tensor:  # fmt: skip
+    """Indices [K] of the `candidates` ([C] int64 into `fitted`) chosen by voting and pruning over
+    `judges`, (camera, mask [H, W] bool) pairs: a new Gaussian stays where the masks allow it."""
+    if len(candidates) == 0 or not judges:
         return torch.zeros(0, dtype=torch.int64)
     scene = GaussianModel.cat([base, fitted])
-    masks = [v.change for v in views]
-    traces = trace_views(scene, [v.camera for v in views], masks, cfg.raster)
+    masks = [m for _, m in judges]
+    traces = trace_views(scene, [c for c, _ in judges], masks, cfg.raster)
     votes, _ = aggregate_votes(traces, cfg.voting)
-    new = torch.arange(len(base), len(scene))
+    new = candidates + len(base)
     selected = new[votes[new] > cfg.voting.threshold]
     kept, _, _ = prune(selected, traces, masks, scene.opacities.detach().double(), cfg.prune)
     return selected[kept] - len(base)
