@@ -42,8 +42,11 @@ class FootprintConfig:
     min_share: float = 0.02
     """A pixel is in a removal's footprint where the removed Gaussians render at least this share
     of its alpha ..."""
-    object_share: float = 0.5
-    """... and is the removed object itself, not its ring, where they render at least this share."""
+    object_share: float = 0.2
+    """... and is the removed object itself, not its ring, where they render at least this share
+    (its fringe and its shadow changed too: replayed chain steps 9 and 13 updated their changed
+    test pixels by +2.35 / +0.10 dB at 0.5, +2.68 / +0.23 dB at 0.2, +3.22 / +0.31 dB without the
+    footprint; the untouched pixels by -0.02 / -0.10, -0.02 / -0.12 and -0.12 / -0.27 dB)."""
 
 
 @dataclass
