@@ -36,13 +36,14 @@ from scar3d_core.pipeline import (  # noqa: E402
     BaselineConfig,
     PipelineConfig,
     build_baseline,
+    cameras_into_bundle_frame,
     detect_batch,
     register_batch,
     registration_errors,
     update_bundle,
 )
 from scar3d_core.render import rasterize  # noqa: E402
-from scar3d_core.scene.bundle import load_bundle  # noqa: E402
+from scar3d_core.scene.bundle import Bundle, load_bundle  # noqa: E402
 from scar3d_core.scene.camera import Camera  # noqa: E402
 from scar3d_core.scene.imageio import load_image  # noqa: E402
 from scar3d_core.synthetic.chain import ChainConfig, generate_chain  # noqa: E402
@@ -59,10 +60,12 @@ def _mask(path: Path) -> np.ndarray:
     return np.asarray(Image.open(path)) > 127
 
 
-def _unchanged_psnr(bundle_dir: Path, tests: Path, names: list[str]) -> tuple[float, float]:
-    """(PSNR against the test photos, PSNR against version 1's renders) over the untouched pixels."""
+def _unchanged_psnr(
+    bundle_dir: Path, tests: Path, names: list[str], cams: dict[str, Camera]
+) -> tuple[float, float]:
+    """(PSNR against the test photos, PSNR against version 1's renders) over the untouched pixels,
+    at the test cameras `cams` (in the chain's frame: updates never move it)."""
     bundle = load_bundle(bundle_dir)
-    cams = {Path(c.name).stem: c for c in bundle.cameras}
     photo_scores, first_scores = [], []
     for name in names:
         truth = load_image(tests / f"{name}.png")
@@ -75,6 +78,23 @@ def _unchanged_psnr(bundle_dir: Path, tests: Path, names: list[str]) -> tuple[fl
             torch.save(image, first)
         first_scores.append(psnr(image, torch.load(first), keep))
     return float(np.mean(photo_scores)), float(np.mean(first_scores))
+
+
+def test_cameras(first: Bundle, chain: Path, names: list[str], gt: dict[str, Camera],
+                  cfg: PipelineConfig) -> dict[str, Camera]:  # fmt: skip
+    """The held-out test views' cameras in version 1's frame: registered as a batch would be, or
+    (where registration fails) the ground truth mapped into the frame."""
+    mapped = cameras_into_bundle_frame(first, gt)
+    photos = [chain / "tests" / "0" / f"{n}.png" for n in names]
+    cams = {}
+    for reg in register_batch(first, photos, cfg.localize):
+        stem = Path(reg.name).stem
+        if reg.registered and reg.camera is not None:
+            cams[stem] = reg.camera
+        else:
+            print(f"test view {stem} did not register ({reg.reason}); using its mapped ground truth")
+            cams[stem] = mapped[stem]
+    return cams
 
 
 def _stored_bytes(root: Path) -> int:
@@ -106,12 +126,22 @@ def main() -> None:
         for name, entry in json.loads((chain / "cameras.json").read_text()).items()
     }
     cfg = PipelineConfig()
+    tests = doc["tests"]
     bundle = work / "v1"
     if not (bundle / "manifest.json").exists():
         shutil.rmtree(bundle, ignore_errors=True)
+        # The test views are held out of the baseline: an update that only preserved the renders of
+        # the baseline's own photos would otherwise score as if it preserved the scene.
+        train_photos = work / "pre_train"
+        shutil.rmtree(train_photos, ignore_errors=True)
+        train_photos.mkdir(parents=True)
+        for photo in sorted((chain / "pre" / "images").iterdir()):
+            if photo.stem not in tests:
+                shutil.copy(photo, train_photos / photo.name)
         train = TrainConfig(iterations=args.iterations)
-        build_baseline(chain / "pre" / "images", bundle, BaselineConfig(train=train))
+        build_baseline(train_photos, bundle, BaselineConfig(train=train))
     first_bundle = load_bundle(bundle)
+    test_cams = test_cameras(first_bundle, chain, tests, gt, cfg)
     store_root = work / "store"
     shutil.rmtree(store_root, ignore_errors=True)
     storage = Storage(str(store_root))
@@ -120,8 +150,7 @@ def main() -> None:
     (chain / "tests" / "v1").mkdir(exist_ok=True)
     for old in (chain / "tests" / "v1").glob("*.pt"):
         old.unlink()
-    tests = doc["tests"]
-    base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests)
+    base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests, test_cams)
     rows = []
     photos_bytes, changed_gaussians = 0, 0
     version = 1
@@ -166,7 +195,7 @@ def main() -> None:
         base = read_files(storage, f"sites/1/versions/{version}")
         version += 1
         stored = store_version(storage, nxt, f"sites/1/versions/{version}", base)
-        photo_db, first_db = _unchanged_psnr(nxt, chain / "tests" / str(k), tests)
+        photo_db, first_db = _unchanged_psnr(nxt, chain / "tests" / str(k), tests, test_cams)
         total = _stored_bytes(store_root)
         bound = 1.5 * (first_bytes + photos_bytes + changed_gaussians * GAUSSIAN_BYTES)
         row = {"step": k, "change": step["kind"], "f1": scores.f1, "iou": scores.iou,
@@ -198,7 +227,7 @@ def main() -> None:
         "version stored content-addressed (`service/versionstore.py`). Registered (on v1): the batch's "
         "photos registered against the chain's latest version (against version 1). Unchanged-region PSNR: "
         "the version's render against the test photo on the pixels no change so far touched or shaded "
-        f"({len(tests)} of the baseline's own views, so drift and not generalisation; version 1: "
+        f"({len(tests)} views of the pre-change walk held out of the baseline's photos; version 1: "
         f"{base_photo:.2f} dB); vs v1: against version 1's render on the same pixels. Storage bound: 1.5 x "
         "(first bundle + the batches' photos + 248 B per removed or added Gaussian). Generating the room: "
         f"{gen_s:.0f} s.",
