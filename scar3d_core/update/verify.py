@@ -11,7 +11,11 @@ baseline render and the photo disagree by clearly more than they do on a ring ju
 mask's component (the ring carries the local level of render error: texture, blur, lighting).
 The update seeds, fits and selects new Gaussians in the evidence only, and a Gaussian that
 detection selected for removal is deleted only when most of its blending weight in the views
-falls on evidence (`removal_vote`): an object the photos show still standing stays.
+falls on evidence (`removal_vote`): an object the photos show still standing stays. Where the
+removal Gaussians draw most of a pixel, the pixel is evidence only if deleting them brings the
+render closer to the photo (`explain`): where the baseline renders a view poorly (a viewpoint its
+photos never came near), the photo disagrees with the render everywhere, and a removal detected
+there would delete surfaces that still stand (chain step 17: a third of each photo masked).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from scar3d_core.detect.components import dilate, erode, label, ring
-from scar3d_core.render import rasterize, trace
+from scar3d_core.render import rasterize, render_values, trace
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
@@ -52,6 +56,12 @@ class VerifyConfig:
     """... then dilated by this radius (edges of the change) and cut back to the mask."""
     min_pixels: int = 20
     """Evidence components smaller than this are dropped (isolated noisy pixels)."""
+    explain: bool = True
+    """Where the removal Gaussians draw at least `explain_share` of a pixel, the pixel stays
+    evidence only if the render without them is closer to the photo than the render with them:
+    the photo must show what they hid, not just disagree with a render that is poor there."""
+    explain_share: float = 0.5
+    """See `explain`."""
     removal_vote: float = 0.5
     """A Gaussian selected for removal is deleted when at least this share of its blending weight
     on the detected masks (summed over the views) falls on evidence; one with no weight on them
@@ -72,10 +82,7 @@ class Evidence:
 def evidence_mask(render: Tensor, photo: Tensor, change: Tensor, cfg: VerifyConfig) -> Tensor:
     """The evidence [H, W] bool inside a change mask [H, W] bool, from the baseline render and the
     photo ([H, W, 3] in [0, 1])."""
-    err = (render.double() - photo.double()).abs().mean(-1)
-    if cfg.blur > 0:
-        k = 2 * cfg.blur + 1
-        err = F.avg_pool2d(err[None, None], k, stride=1, padding=cfg.blur, count_include_pad=False)[0, 0]
+    err = _error(render, photo, cfg)
     labels, count = label(change)
     strong = torch.zeros_like(change)
     for c in range(1, count + 1):
@@ -89,6 +96,15 @@ def evidence_mask(render: Tensor, photo: Tensor, change: Tensor, cfg: VerifyConf
         sizes = torch.bincount(pieces.flatten(), minlength=n + 1)
         closed &= sizes[pieces] >= cfg.min_pixels
     return dilate(closed, cfg.grow) & change
+
+
+def _error(render: Tensor, photo: Tensor, cfg: VerifyConfig) -> Tensor:
+    """[H, W] mean absolute colour error of a render against the photo ([H, W, 3]), box-blurred."""
+    err = (render.double() - photo.double()).abs().mean(-1)
+    if cfg.blur > 0:
+        k = 2 * cfg.blur + 1
+        err = F.avg_pool2d(err[None, None], k, stride=1, padding=cfg.blur, count_include_pad=False)[0, 0]
+    return err
 
 
 def verify(
@@ -112,13 +128,23 @@ def verify(
     if not cfg.enabled:
         return Evidence(list(changes), removed, total, total, 0)
     masks = []
+    gone = torch.zeros(len(model), dtype=torch.bool)
+    gone[removed] = True
+    without = model.subset(torch.nonzero(~gone).squeeze(1)) if cfg.explain and len(removed) else None
     for cam, photo, change in zip(cameras, photos, changes, strict=True):
         if not bool(change.any()):
             masks.append(change)
             continue
         with torch.no_grad():
             render = rasterize(model, cam, config=raster).color.clamp(0, 1)
-        masks.append(evidence_mask(render, photo, change, cfg))
+        mask = evidence_mask(render, photo, change, cfg)
+        if without is not None:
+            share, alpha = render_values(model, cam, gone.to(model.dtype)[:, None], raster)
+            theirs = share[..., 0] >= cfg.explain_share * alpha.clamp_min(1e-12)
+            with torch.no_grad():
+                revealed = rasterize(without, cam, config=raster).color.clamp(0, 1)
+            mask &= ~(theirs & (_error(revealed, photo, cfg) >= _error(render, photo, cfg)))
+        masks.append(mask)
     kept = removed
     if len(removed):
         on = torch.zeros(len(model), 2, dtype=torch.float64)  # weight on evidence, on the masks

@@ -90,3 +90,26 @@ def test_an_update_on_a_false_detection_leaves_the_scene_as_it_was() -> None:
     assert out.verified["kept_pixels"] == 0 and out.verified["masked_pixels"] == 3 * int(false.sum())
     unverified = update_scene(room, views, removed, replace(FAST, verify=VerifyConfig(enabled=False)))
     assert unverified.removed == len(removed) and unverified.added > 0
+
+
+def test_a_removal_the_photos_do_not_explain_is_kept() -> None:
+    """The photos still show the cube, only darker (as a poor render of a standing object looks):
+    they disagree with the render on the cube, but deleting it, which reveals the wall, would
+    disagree more."""
+    room, obj, with_obj, cams, _, masks = removal_case()
+    dark = replace(obj, sh=obj.sh.clone())
+    dark.sh[:, 0, 0] = 0.3  # red 0.92 -> 0.58
+    with torch.no_grad():
+        shown = replace(with_obj, sh=torch.cat([room.sh, dark.sh]))
+        photos = [rasterize(shown, c).color.clamp(0, 1) for c in cams]
+    cube = torch.arange(len(room), len(with_obj))
+    args = (list(cams), photos, masks, cube)
+    explained = verify(with_obj, *args, VerifyConfig())
+    assert explained.kept_removals > 0.8 * len(cube)  # the cube stays ...
+    hidden = torch.zeros(len(with_obj), dtype=torch.float64)  # ... but for Gaussians no view sees
+    for c, m in zip(cams, masks, strict=True):
+        hidden += trace(with_obj, c, m.float()).weights.double()
+    assert bool((hidden[explained.removed] <= 0).all())
+    assert all(not bool(m.any()) for m in explained.masks)  # and its pixels are not re-fitted
+    unexplained = verify(with_obj, *args, VerifyConfig(explain=False))
+    assert torch.equal(unexplained.removed, cube)  # the photos do differ there
