@@ -220,8 +220,8 @@ def main() -> None:
         "## Version chain (`benchmarks/bench_chain.py`)",
         "",
         f"{time.strftime('%Y-%m-%d')}, {machine()}. One generated room (`scar3d_core.synthetic.chain`), "
-        f"baseline from 30 photos ({args.iterations} iterations), {len(rows)} batches of 4 photos, one "
-        "change "
+        f"baseline from {len(first_bundle.cameras)} photos ({args.iterations} iterations), "
+        f"{len(rows)} batches of 4 photos, one change "
         "each (remove, insert, translate, undo, rotate, move again, repeated), default configuration (each "
         "batch's views folded into the registration model, `scar3d_core/sfm/fold.py`), every "
         "version stored content-addressed (`service/versionstore.py`). Registered (on v1): the batch's "
