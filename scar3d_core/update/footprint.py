@@ -65,11 +65,14 @@ def footprint(
     removed: Tensor,
     cfg: FootprintConfig,
     raster: RasterConfig | None = None,
+    before: Tensor | None = None,
 ) -> Footprint:
-    """The footprint of the Gaussians `removed` ([N] bool over `model`) in `camera`."""
+    """The footprint of the Gaussians `removed` ([N] bool over `model`) in `camera`; `before`
+    [H, W, 3] is `model`'s render there when the caller has it (None: rendered here)."""
     with torch.no_grad():
         share, alpha = render_values(model.detach(), camera, removed.to(model.dtype)[:, None], raster)
-        before = rasterize(model.detach(), camera, config=raster).color.clamp(0, 1)
+        if before is None:
+            before = rasterize(model.detach(), camera, config=raster).color.clamp(0, 1)
     part = torch.where(alpha > 0, share[..., 0] / alpha.clamp_min(1e-12), torch.zeros_like(alpha))
     obj = part >= cfg.object_share
     return Footprint(camera, before, (part >= cfg.min_share) & ~obj, obj)

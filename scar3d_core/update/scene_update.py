@@ -167,6 +167,7 @@ def update_scene(
                       [v.change for v in views], removed.long(), cfg.verify, cfg.raster)  # fmt: skip
     views = [replace(v, addition=v.addition & m, removal=v.removal & m)
              for v, m in zip(views, evidence.masks, strict=True)]  # fmt: skip
+    renders = evidence.renders or [None] * len(views)  # the baseline at each view, where verify rendered it
     verified = {"masked_pixels": evidence.masked_pixels, "kept_pixels": evidence.kept_pixels,
                 "removals_kept": evidence.kept_removals}  # fmt: skip
     seconds["verify"] = time.perf_counter() - t0
@@ -175,6 +176,7 @@ def update_scene(
     keep[evidence.removed] = False
     base = model.detach().subset(torch.nonzero(keep).squeeze(1))
     changed = [v for v in views if bool(v.change.any())]
+    changed_renders = [r for v, r in zip(views, renders, strict=True) if bool(v.change.any())]
     if not changed:
         return UpdateResult(base, int((~keep).sum()), 0, 0, 0, seconds, verified)
     report("seeding", 0.05)
@@ -182,7 +184,8 @@ def update_scene(
     rings: list[Footprint] = []
     if cfg.footprint.enabled and bool((~keep).any()):
         gone = ~keep
-        feet = [footprint(model, v.camera, gone, cfg.footprint, cfg.raster) for v in changed]
+        feet = [footprint(model, v.camera, gone, cfg.footprint, cfg.raster, before=r)
+                for v, r in zip(changed, changed_renders, strict=True)]  # fmt: skip
         chosen_anchors = anchor_cameras(model, torch.nonzero(gone).squeeze(1), anchors or [],
                                         cfg.footprint.anchor_views)  # fmt: skip
         rings = [f for f in (footprint(model, c, gone, cfg.footprint, cfg.raster) for c in chosen_anchors)

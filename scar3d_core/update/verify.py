@@ -20,7 +20,7 @@ there would delete surfaces that still stand (chain step 17: a third of each pho
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -77,6 +77,7 @@ class Evidence:
     masked_pixels: int  # change pixels before verification, all views
     kept_pixels: int  # ... and after
     kept_removals: int  # removal Gaussians kept in the scene (not supported)
+    renders: list[Tensor | None] = field(default_factory=list)  # per view [H, W, 3] render, None: none
 
 
 def evidence_mask(render: Tensor, photo: Tensor, change: Tensor, cfg: VerifyConfig) -> Tensor:
@@ -127,16 +128,19 @@ def verify(
     total = sum(int(c.sum()) for c in changes)
     if not cfg.enabled:
         return Evidence(list(changes), removed, total, total, 0)
-    masks = []
+    masks: list[Tensor] = []
+    renders: list[Tensor | None] = []
     gone = torch.zeros(len(model), dtype=torch.bool)
     gone[removed] = True
     without = model.subset(torch.nonzero(~gone).squeeze(1)) if cfg.explain and len(removed) else None
     for cam, photo, change in zip(cameras, photos, changes, strict=True):
         if not bool(change.any()):
             masks.append(change)
+            renders.append(None)
             continue
         with torch.no_grad():
             render = rasterize(model, cam, config=raster).color.clamp(0, 1)
+        renders.append(render)
         mask = evidence_mask(render, photo, change, cfg)
         if without is not None:
             share, alpha = render_values(model, cam, gone.to(model.dtype)[:, None], raster)
@@ -153,4 +157,5 @@ def verify(
                 on += trace(model, cam, torch.stack([mask, change]).float(), raster).weights.double()
         ev, det = on[removed, 0], on[removed, 1]
         kept = removed[(det <= 0) | (ev >= cfg.removal_vote * det)]
-    return Evidence(masks, kept, total, sum(int(m.sum()) for m in masks), len(removed) - len(kept))
+    kept_pixels = sum(int(m.sum()) for m in masks)
+    return Evidence(masks, kept, total, kept_pixels, len(removed) - len(kept), renders)
