@@ -561,6 +561,13 @@ def eval_suite(
         Path | None,
         typer.Option(help="JSON file of DetectConfig fields for every row (as `scar3d detect --config`)."),
     ] = None,
+    update_config: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON file of UpdateConfig fields for our update row (as `scar3d update --config`); "
+            "--update-iterations overrides its iterations."
+        ),
+    ] = None,
 ) -> None:
     """Run registration and detection on a synthetic suite and score every method row."""
     from dataclasses import replace
@@ -569,13 +576,17 @@ def eval_suite(
     from scar3d_core.detect import DetectConfig
     from scar3d_core.eval.suite import evaluate_suite, markdown, write_results
     from scar3d_core.eval.update_eval import UpdateEvalConfig
+    from scar3d_core.update import UpdateConfig
 
     upd = None
-    if update:
-        base = UpdateEvalConfig()
-        upd = replace(base, update=replace(base.update, iterations=update_iterations),
-                      finetune=replace(base.finetune, iterations=update_iterations))  # fmt: skip
     try:
+        if update:
+            base = UpdateEvalConfig()
+            ours = load_config(UpdateConfig, update_config)
+            upd = replace(base, update=replace(ours, iterations=update_iterations),
+                          finetune=replace(base.finetune, iterations=update_iterations))  # fmt: skip
+        elif update_config is not None:
+            raise ValueError("--update-config needs --update")
         det = load_config(DetectConfig, config)
         result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()), minutes,
                                 scenarios.split(",") if scenarios else None, config=det, progress=typer.echo,

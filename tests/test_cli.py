@@ -82,3 +82,16 @@ def test_eval_config_errors_come_before_any_work(tmp_path: Path) -> None:
     result = runner.invoke(app, ["eval", "--suite", "smoke", "--work", str(work), "--config", str(unknown)])
     assert result.exit_code == 2 and "k_sigmaa" in result.output, result.output
     assert not work.exists()
+
+
+def test_eval_update_config_errors_come_before_any_work(tmp_path: Path) -> None:
+    bad = tmp_path / "update.json"
+    bad.write_text(json.dumps({"verify": {"hiden": "region"}}))
+    work = tmp_path / "work"
+    args = ["eval", "--suite", "smoke", "--work", str(work), "--update-config", str(bad)]
+    result = runner.invoke(app, args + ["--update"])
+    assert result.exit_code == 2 and "hiden" in result.output, result.output
+    bad.write_text(json.dumps({"verify": {"hidden": "region"}}))
+    result = runner.invoke(app, args)  # a valid file, but no --update to apply it to
+    assert result.exit_code == 2 and "--update" in result.output, result.output
+    assert not work.exists()

@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from scar3d_core.detect.components import dilate, erode, label, ring
+from scar3d_core.detect.regions import cluster
 from scar3d_core.render import rasterize, render_values, trace
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
@@ -64,8 +65,15 @@ class VerifyConfig:
     """See `explain`."""
     removal_vote: float = 0.5
     """A Gaussian selected for removal is deleted when at least this share of its blending weight
-    on the detected masks (summed over the views) falls on evidence; one with no weight on them
-    (hidden in every view) keeps detection's decision."""
+    on the detected masks (summed over the views) falls on evidence."""
+    hidden: str = "region"
+    """A removal Gaussian with no weight on the masks (hidden in every view: the inside or the
+    back of an object) follows "region": the vote of the visible removal Gaussians near it (the
+    3D cluster it belongs to, their weights summed), so a removal the photos refute is kept
+    whole; or "detection": detection's decision (deleted). A cluster no view sees is deleted."""
+    region_fraction: float = 0.03
+    """Removal Gaussians closer than this fraction of their median viewing depth (voxels,
+    26-connected, as detection's regions) form one cluster for `hidden`."""
 
 
 @dataclass
@@ -156,6 +164,36 @@ def verify(
             if bool(change.any()):
                 on += trace(model, cam, torch.stack([mask, change]).float(), raster).weights.double()
         ev, det = on[removed, 0], on[removed, 1]
-        kept = removed[(det <= 0) | (ev >= cfg.removal_vote * det)]
+        delete = ev >= cfg.removal_vote * det
+        unseen = det <= 0
+        if cfg.hidden == "region":
+            delete[unseen] = _cluster_votes(model, cameras, removed, ev, det, cfg)[unseen]
+        elif cfg.hidden == "detection":
+            delete[unseen] = True
+        else:
+            raise ValueError(f"unknown VerifyConfig.hidden {cfg.hidden!r}: use 'region' or 'detection'")
+        kept = removed[delete]
     kept_pixels = sum(int(m.sum()) for m in masks)
     return Evidence(masks, kept, total, kept_pixels, len(removed) - len(kept), renders)
+
+
+def _cluster_votes(
+    model: GaussianModel,
+    cameras: list[Camera],
+    removed: Tensor,
+    ev: Tensor,
+    det: Tensor,
+    cfg: VerifyConfig,
+) -> Tensor:
+    """[R] bool: whether the 3D cluster of each removal Gaussian votes for deletion, from the
+    members' weights on evidence `ev` [R] and on the masks `det` [R] (a cluster with no weight:
+    True)."""
+    means = model.means.detach()[removed].double()
+    depths = [z[z > 0] for z in (cam.project(means)[1] for cam in cameras)]
+    pooled = torch.cat(depths) if depths else torch.zeros(0, dtype=torch.float64)
+    scale = float(pooled.median()) if len(pooled) else 1.0
+    groups = cluster(means, cfg.region_fraction * scale)
+    count = int(groups.max()) + 1 if len(groups) else 0
+    ev_sum = torch.zeros(count, dtype=torch.float64).index_add_(0, groups, ev)
+    det_sum = torch.zeros(count, dtype=torch.float64).index_add_(0, groups, det)
+    return ((det_sum <= 0) | (ev_sum >= cfg.removal_vote * det_sum))[groups]

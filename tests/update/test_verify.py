@@ -105,11 +105,14 @@ def test_a_removal_the_photos_do_not_explain_is_kept() -> None:
     cube = torch.arange(len(room), len(with_obj))
     args = (list(cams), photos, masks, cube)
     explained = verify(with_obj, *args, VerifyConfig())
-    assert explained.kept_removals > 0.8 * len(cube)  # the cube stays ...
-    hidden = torch.zeros(len(with_obj), dtype=torch.float64)  # ... but for Gaussians no view sees
-    for c, m in zip(cams, masks, strict=True):
-        hidden += trace(with_obj, c, m.float()).weights.double()
-    assert bool((hidden[explained.removed] <= 0).all())
+    assert len(explained.removed) == 0 and explained.kept_removals == len(cube)  # the cube stays whole
     assert all(not bool(m.any()) for m in explained.masks)  # and its pixels are not re-fitted
+    unseen = torch.zeros(len(with_obj), dtype=torch.float64)
+    for c, m in zip(cams, masks, strict=True):
+        unseen += trace(with_obj, c, m.float()).weights.double()
+    hidden = cube[unseen[cube] <= 0]
+    assert len(hidden) > 0  # the cube has Gaussians no view sees ...
+    per_gaussian = verify(with_obj, *args, VerifyConfig(hidden="detection"))
+    assert torch.equal(per_gaussian.removed, hidden)  # ... which detection's decision alone deletes
     unexplained = verify(with_obj, *args, VerifyConfig(explain=False))
     assert torch.equal(unexplained.removed, cube)  # the photos do differ there
