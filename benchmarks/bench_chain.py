@@ -2,10 +2,11 @@
 (some undone later, an object moved twice), each committed as the next version in the service's
 content-addressed storage. Per step: detection F1 against the ground truth, registration success
 and error, PSNR of the regions no change touched (the updated scene against the first version,
-on fixed test views), storage used.
+on fixed test views), storage used. Then the chain's probes (`ChainConfig.probes`): the same
+change, photographed from the same cameras, detected on version 1 and on the last version.
 
     python benchmarks/bench_chain.py --work /tmp/chain [--steps 20] [--iterations 1500]
-        [--write docs/benchmarks.md] [--keep]
+        [--write docs/benchmarks.md] [--keep] [--probes-only]
 
 The pipeline runs as a batch job runs it (scar3d_core.pipeline.detect_batch, update_bundle) with
 the default configuration; versions are stored with service.versionstore as the service stores
@@ -97,8 +98,124 @@ def test_cameras(first: Bundle, chain: Path, names: list[str], gt: dict[str, Cam
     return cams
 
 
+def _scored_detection(
+    bundle: Path, images: Path, masks: Path, result: Path, cfg: PipelineConfig
+) -> tuple[list, object, object]:
+    """Detection of the batch `images` against `bundle` into `result`, scored against the ground
+    truth `masks` (<cam>_addition.png, <cam>_removal.png): (registrations, detection, scores)."""
+    regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
+    names = [Path(r.name).stem for r in regs]
+    views = {Path(v.name).stem: v for v in detection.views}
+    empty = np.zeros_like(_mask(masks / f"{names[0]}_addition.png"))
+    pred_a = [views[n].addition.numpy() if n in views else empty for n in names]
+    pred_r = [views[n].removal.numpy() if n in views else empty for n in names]
+    gt_a = [_mask(masks / f"{n}_addition.png") for n in names]
+    gt_r = [_mask(masks / f"{n}_removal.png") for n in names]
+    return regs, detection, batch_scores(pred_a, pred_r, gt_a, gt_r)
+
+
+def _probe_rows(work: Path, chain: Path, doc: dict, last: Path, cfg: PipelineConfig) -> list[dict]:
+    """Each probe of the chain detected on version 1 (photos of the first state with the probe's
+    change) and on the last version `last` (photos of the last state with the same change)."""
+    rows = []
+    for probe in doc.get("probes", []):
+        row: dict[str, object] = {"probe": probe["probe"], "change": probe["kind"], "name": probe["name"]}
+        for tag, bundle in (("first", work / "v1"), ("last", last)):
+            folder = chain / "probes" / str(probe["probe"]) / tag
+            result = work / f"probe{probe['probe']}_{tag}"
+            shutil.rmtree(result, ignore_errors=True)
+            try:
+                regs, detection, scores = _scored_detection(
+                    bundle, folder / "images", folder / "masks", result, cfg
+                )
+            except Scar3dError as exc:
+                print(f"probe {probe['probe']} on {bundle.name}: {exc}", flush=True)
+                row[tag] = {"f1": 0.0, "iou": 0.0, "registered": "0", "objects": 0, "failed": True}
+                continue
+            row[tag] = {"f1": scores.f1, "iou": scores.iou,  # type: ignore[attr-defined]
+                        "registered": f"{sum(r.registered for r in regs)}/{len(regs)}",
+                        "objects": len(detection.objects)}  # type: ignore[attr-defined]  # fmt: skip
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    return rows
+
+
 def _stored_bytes(root: Path) -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+
+
+def _run_steps(
+    work: Path, chain: Path, doc: dict, gt: dict[str, Camera], cfg: PipelineConfig, steps: int, keep: bool
+) -> tuple[list[dict], float, Path]:
+    """Detect, update and store every step's batch, from version 1 (`work`/v1) on: the table's
+    rows, version 1's unchanged-region PSNR, and the last version's folder."""
+    tests = doc["tests"]
+    bundle = work / "v1"
+    first_bundle = load_bundle(bundle)
+    test_cams = test_cameras(first_bundle, chain, tests, gt, cfg)
+    store_root = work / "store"
+    shutil.rmtree(store_root, ignore_errors=True)
+    storage = Storage(str(store_root))
+    store_version(storage, bundle, "sites/1/versions/1", None)
+    first_bytes = _stored_bytes(store_root)
+    (chain / "tests" / "v1").mkdir(exist_ok=True)
+    for old in (chain / "tests" / "v1").glob("*.pt"):
+        old.unlink()
+    base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests, test_cams)
+    rows = []
+    photos_bytes, changed_gaussians = 0, 0
+    version = 1
+    for step in doc["steps"][:steps]:
+        k = step["step"]
+        images = chain / "steps" / str(k) / "images"
+        photos_bytes += sum(p.stat().st_size for p in images.iterdir())
+        result = work / f"result{k}"
+        shutil.rmtree(result, ignore_errors=True)
+        t = time.perf_counter()
+        try:
+            masks = chain / "steps" / str(k) / "masks"
+            regs, detection, scores = _scored_detection(bundle, images, masks, result, cfg)
+        except Scar3dError as exc:  # the service fails such a job; the site stays at its version
+            print(f"step {k}: {exc}", flush=True)
+            first = {"unchanged_psnr": base_photo, "psnr_vs_v1": float("inf"), "stored_bytes": first_bytes,
+                     "bound_bytes": 1.5 * first_bytes}  # fmt: skip
+            last = rows[-1] if rows else first
+            rows.append({**last, "step": k, "change": step["kind"], "f1": 0.0, "iou": 0.0,
+                         "registered": f"0/{len(list(images.iterdir()))}", "rotation_deg": float("nan"),
+                         "center_px": float("nan"), "new_bytes": 0, "objects": 0, "failed": True,
+                         "detect_s": round(time.perf_counter() - t, 1), "update_s": 0.0})  # fmt: skip
+            continue
+        detect_s = time.perf_counter() - t
+        reg = registration_errors(load_bundle(bundle), regs, gt)
+        # The same photos against version 1: what the chain (and its folds) changed about registration.
+        on_v1 = sum(r.registered for r in register_batch(first_bundle, images, cfg.localize))
+        nxt = work / f"v{k + 1}"
+        shutil.rmtree(nxt, ignore_errors=True)
+        t = time.perf_counter()
+        update, _ = update_bundle(bundle, result, nxt, cfg.update, fold=cfg.fold, index=cfg.localize.index)
+        update_s = time.perf_counter() - t
+        changed_gaussians += update.removed + update.added
+        base = read_files(storage, f"sites/1/versions/{version}")
+        version += 1
+        stored = store_version(storage, nxt, f"sites/1/versions/{version}", base)
+        photo_db, first_db = _unchanged_psnr(nxt, chain / "tests" / str(k), tests, test_cams)
+        total = _stored_bytes(store_root)
+        bound = 1.5 * (first_bytes + photos_bytes + changed_gaussians * GAUSSIAN_BYTES)
+        row = {"step": k, "change": step["kind"], "f1": scores.f1, "iou": scores.iou,
+               "registered": f"{reg['registered']}/{reg['photos']}", "registered_on_v1": on_v1,
+               "rotation_deg": reg["median_refined_rotation_deg"],
+               "center_px": reg["median_refined_center_px"],
+               "unchanged_psnr": photo_db, "psnr_vs_v1": first_db, "new_bytes": stored.new_bytes,
+               "stored_bytes": total, "bound_bytes": bound, "objects": len(detection.objects),
+               "detect_s": round(detect_s, 1), "update_s": round(update_s, 1)}  # fmt: skip
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+        if not keep:
+            if bundle.name != "v1":
+                shutil.rmtree(bundle, ignore_errors=True)
+            shutil.rmtree(result, ignore_errors=True)
+        bundle = nxt
+    return rows, base_photo, bundle
 
 
 def main() -> None:
@@ -111,6 +228,11 @@ def main() -> None:
         "--keep",
         action="store_true",
         help="keep every version's bundle and change result under --work (to replay a step)",
+    )
+    parser.add_argument(
+        "--probes-only",
+        action="store_true",
+        help="only detect the chain's probes, on version 1 and on the last version a --keep run left",
     )
     args = parser.parse_args()
     work = args.work
@@ -141,79 +263,17 @@ def main() -> None:
         train = TrainConfig(iterations=args.iterations)
         build_baseline(train_photos, bundle, BaselineConfig(train=train))
     first_bundle = load_bundle(bundle)
-    test_cams = test_cameras(first_bundle, chain, tests, gt, cfg)
-    store_root = work / "store"
-    shutil.rmtree(store_root, ignore_errors=True)
-    storage = Storage(str(store_root))
-    store_version(storage, bundle, "sites/1/versions/1", None)
-    first_bytes = _stored_bytes(store_root)
-    (chain / "tests" / "v1").mkdir(exist_ok=True)
-    for old in (chain / "tests" / "v1").glob("*.pt"):
-        old.unlink()
-    base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests, test_cams)
-    rows = []
-    photos_bytes, changed_gaussians = 0, 0
-    version = 1
-    for step in doc["steps"][: args.steps]:
-        k = step["step"]
-        images = chain / "steps" / str(k) / "images"
-        photos_bytes += sum(p.stat().st_size for p in images.iterdir())
-        result = work / f"result{k}"
-        shutil.rmtree(result, ignore_errors=True)
-        t = time.perf_counter()
-        try:
-            regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
-        except Scar3dError as exc:  # the service fails such a job; the site stays at its version
-            print(f"step {k}: {exc}", flush=True)
-            first = {"unchanged_psnr": base_photo, "psnr_vs_v1": float("inf"), "stored_bytes": first_bytes,
-                     "bound_bytes": 1.5 * first_bytes}  # fmt: skip
-            last = rows[-1] if rows else first
-            rows.append({**last, "step": k, "change": step["kind"], "f1": 0.0, "iou": 0.0,
-                         "registered": f"0/{len(list(images.iterdir()))}", "rotation_deg": float("nan"),
-                         "center_px": float("nan"), "new_bytes": 0, "objects": 0, "failed": True,
-                         "detect_s": round(time.perf_counter() - t, 1), "update_s": 0.0})  # fmt: skip
-            continue
-        detect_s = time.perf_counter() - t
-        names = [Path(r.name).stem for r in regs]
-        masks = chain / "steps" / str(k) / "masks"
-        views = {Path(v.name).stem: v for v in detection.views}
-        empty = np.zeros_like(_mask(masks / f"{names[0]}_addition.png"))
-        pred_a = [views[n].addition.numpy() if n in views else empty for n in names]
-        pred_r = [views[n].removal.numpy() if n in views else empty for n in names]
-        gt_a = [_mask(masks / f"{n}_addition.png") for n in names]
-        gt_r = [_mask(masks / f"{n}_removal.png") for n in names]
-        scores = batch_scores(pred_a, pred_r, gt_a, gt_r)
-        reg = registration_errors(load_bundle(bundle), regs, gt)
-        # The same photos against version 1: what the chain (and its folds) changed about registration.
-        on_v1 = sum(r.registered for r in register_batch(first_bundle, images, cfg.localize))
-        nxt = work / f"v{k + 1}"
-        shutil.rmtree(nxt, ignore_errors=True)
-        t = time.perf_counter()
-        update, _ = update_bundle(bundle, result, nxt, cfg.update, fold=cfg.fold, index=cfg.localize.index)
-        update_s = time.perf_counter() - t
-        changed_gaussians += update.removed + update.added
-        base = read_files(storage, f"sites/1/versions/{version}")
-        version += 1
-        stored = store_version(storage, nxt, f"sites/1/versions/{version}", base)
-        photo_db, first_db = _unchanged_psnr(nxt, chain / "tests" / str(k), tests, test_cams)
-        total = _stored_bytes(store_root)
-        bound = 1.5 * (first_bytes + photos_bytes + changed_gaussians * GAUSSIAN_BYTES)
-        row = {"step": k, "change": step["kind"], "f1": scores.f1, "iou": scores.iou,
-               "registered": f"{reg['registered']}/{reg['photos']}", "registered_on_v1": on_v1,
-               "rotation_deg": reg["median_refined_rotation_deg"],
-               "center_px": reg["median_refined_center_px"],
-               "unchanged_psnr": photo_db, "psnr_vs_v1": first_db, "new_bytes": stored.new_bytes,
-               "stored_bytes": total, "bound_bytes": bound, "objects": len(detection.objects),
-               "detect_s": round(detect_s, 1), "update_s": round(update_s, 1)}  # fmt: skip
-        rows.append(row)
-        print(json.dumps(row), flush=True)
-        if not args.keep:
-            if bundle.name != "v1":
-                shutil.rmtree(bundle, ignore_errors=True)
-            shutil.rmtree(result, ignore_errors=True)
-        bundle = nxt
+    if args.probes_only:
+        saved = json.loads((work / "chain_results.json").read_text())
+        rows, base_photo = saved["rows"], saved["base_unchanged_psnr"]
+        last = work / f"v{rows[-1]['step'] + 1}"
+        if not (last / "manifest.json").exists():
+            sys.exit(f"{last} is missing: --probes-only needs the kept versions of a --keep run")
+    else:
+        rows, base_photo, last = _run_steps(work, chain, doc, gt, cfg, args.steps, args.keep)
+    probes = _probe_rows(work, chain, doc, last, cfg)
     (work / "chain_results.json").write_text(
-        json.dumps({"base_unchanged_psnr": base_photo, "rows": rows}, indent=1)
+        json.dumps({"base_unchanged_psnr": base_photo, "rows": rows, "probes": probes}, indent=1)
     )
     lines = [
         f"<!-- {MARK}:start -->",
@@ -229,8 +289,8 @@ def main() -> None:
         "the version's render against the test photo on the pixels no change so far touched or shaded "
         f"({len(tests)} views of the pre-change walk held out of the baseline's photos; version 1: "
         f"{base_photo:.2f} dB); vs v1: against version 1's render on the same pixels. Storage bound: 1.5 x "
-        "(first bundle + the batches' photos + 248 B per removed or added Gaussian). Generating the room: "
-        f"{gen_s:.0f} s.",
+        "(first bundle + the batches' photos + 248 B per removed or added Gaussian)."
+        + ("" if args.probes_only else f" Generating the room: {gen_s:.0f} s."),
         "",
         "| step | change | F1 | IoU | registered (on v1) | rot. err (deg) | centre err (px) | unchanged PSNR "
         "| vs v1 | new bytes | stored | bound | s detect / update |",
@@ -245,6 +305,25 @@ def main() -> None:
             f"{r['bound_bytes'] / 1e6:.1f} MB | "
             f"{r['detect_s']} / {r['update_s']} |"
         )
+    if probes:
+        lines += [
+            "",
+            "Probes (`ChainConfig.probes`): one more change of an object no step touched, made to the "
+            "first state and to the last, photographed from the same cameras; detected on version 1 and "
+            f"on the last version ({last.name}). The same change and views on both: what the chain did "
+            "to detection.",
+            "",
+            f"| probe | change | F1 / IoU on v1 | F1 / IoU on {last.name} | registered (v1 / {last.name}) |",
+            "|---|---|---|---|---|",
+        ]
+        for p in probes:
+            first, final = p["first"], p["last"]
+            lines.append(
+                f"| {p['probe']} | {p['change']} ({p['name']}) | {first['f1']:.2f} / {first['iou']:.2f} | "
+                f"{final['f1']:.2f} / {final['iou']:.2f} | {first['registered']} / {final['registered']} |"
+            )
+        f1 = [float(np.mean([p[t]["f1"] for p in probes])) for t in ("first", "last")]
+        lines += ["", f"Mean probe F1: {f1[0]:.2f} on v1, {f1[1]:.2f} on {last.name}."]
     publish(lines, MARK, args.write)
 
 

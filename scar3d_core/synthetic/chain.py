@@ -11,7 +11,13 @@ Layout of the folder (`generate_chain`):
     tests/<k>/<cam>.png, <cam>_unchanged.png           fixed test views of state k; pixels no change
                                                        up to step k touched, nor its shadow (for drift
                                                        of the rest)
-    chain.json                       the step list: kind, object, and each view's changed fraction
+    probes/<i>/<first|last>/images/<cam>.png, masks/<cam>_addition.png, _removal.png
+                                     probe i: one more change of an object no step touched, made
+                                     both to the first state and to the last, photographed from the
+                                     same cameras (detection on version 1 against the last version,
+                                     on the same change)
+    chain.json                       the step list: kind, object, and each view's changed fraction;
+                                     the probes
 """
 
 from __future__ import annotations
@@ -25,10 +31,10 @@ import numpy as np
 
 from scar3d_core.scene.camera import Camera
 from scar3d_core.synthetic.cameras import CameraConfig, covered_by, pre_walk, targeted_views
-from scar3d_core.synthetic.changes import Change, ChangeConfig, _one_change
+from scar3d_core.synthetic.changes import Change, ChangeConfig, ChangeError, _one_change
 from scar3d_core.synthetic.generate import _save_png, change_masks
 from scar3d_core.synthetic.layout import Layout, LayoutConfig, make_layout
-from scar3d_core.synthetic.scene import render_view
+from scar3d_core.synthetic.scene import SceneObject, render_view
 
 UNDO = "undo"
 """Put back an object an earlier step removed, or take out one an earlier step inserted."""
@@ -70,6 +76,12 @@ class ChainConfig:
     """A test pixel counts as unchanged only while its colour stays within this (mean absolute RGB
     in [0, 1]) of the first state's: a moved object casts its shadow on surfaces no change touched,
     and an update cannot know that from photos that do not show it."""
+    probes: tuple[str, ...] = ("remove", "insert", "translate")
+    """One probe per entry (a change kind): after the last step, a change of an object no step
+    touched (or an insertion clear of every object of both states), made to the first state and to
+    the last one, photographed from the same cameras. Detection of a probe on version 1 and on the
+    last version compares the two versions on one change; the steps' own changes differ in
+    object and kind, so their F1 says more about the change than about the version."""
     cameras: CameraConfig = field(default_factory=lambda: CameraConfig(pre_views=30, post_views=4))
     """Camera paths and image size (post_views: per step)."""
     layout: LayoutConfig = field(default_factory=LayoutConfig)
@@ -141,17 +153,7 @@ def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Pa
             def shows(cam: Camera, target: np.ndarray, b: Layout = before, a: Layout = room,
                       pre: set[int] = changed_pre, post: set[int] = changed_post,
                       seen: dict[str, bool] = shown) -> bool:  # fmt: skip
-                seen[cam.name] = False
-                if not covered_by(cam, target, pre_cams, cfg.cameras):
-                    return False
-                small = cam.scaled(cam.width // 4, cam.height // 4)
-                ids_b, ids_a = (
-                    render_view(b.state, small, shade=False).ids,
-                    render_view(a.state, small, shade=False).ids,
-                )
-                add, rem = change_masks(ids_b, ids_a, pre, post)
-                seen[cam.name] = float((add | rem).mean()) >= cfg.min_change_fraction
-                return seen[cam.name]
+                return _shows(cam, target, b, a, pre, post, pre_cams, cfg, seen)
 
             views = targeted_views(
                 room, targets, cfg.cameras.post_views, rng, cfg.cameras, f"s{k:02d}", shows
@@ -175,8 +177,13 @@ def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Pa
         _write_tests(out / "tests" / str(k), room, tests, first, touched, cfg)
         steps.append({"step": k, "kind": change.op, "scheduled": kind, "object": change.object_id,
                       "name": change.name, "views": fractions})  # fmt: skip
+    first_room = copy.deepcopy(room)
+    first_room.state = first  # type: ignore[assignment]
+    probe_rng = np.random.default_rng([cfg.layout_seed, cfg.seed, 5])  # the steps stay as they were
+    probes = [_probe(i, kind, first_room, room, touched, pre_cams, probe_rng, cfg, out, cameras)
+              for i, kind in enumerate(cfg.probes)]  # fmt: skip
     (out / "cameras.json").write_text(json.dumps(cameras, indent=1))
-    doc = {"layout_seed": cfg.layout_seed, "steps": steps, "tests": [c.name for c in tests]}
+    doc = {"layout_seed": cfg.layout_seed, "steps": steps, "tests": [c.name for c in tests], "probes": probes}
     (out / "chain.json").write_text(json.dumps(doc, indent=1))
     return out
 
@@ -193,3 +200,81 @@ def _write_tests(folder: Path, room: Layout, tests: list[Camera], first: object,
         unchanged &= lit.reshape(*unchanged.shape, -1).mean(-1) <= cfg.shade_tolerance
         _save_png(folder / f"{cam.name}.png", now.image)  # type: ignore[arg-type]
         _save_png(folder / f"{cam.name}_unchanged.png", unchanged)
+
+
+def _shows(cam: Camera, target: np.ndarray, before: Layout, after: Layout, pre: set[int], post: set[int],
+           pre_cams: list[Camera], cfg: ChainConfig, seen: dict[str, bool]) -> bool:  # fmt: skip
+    """Whether `cam` shows the change from `before` to `after` (objects `pre` changed in `before`,
+    `post` in `after`) over `min_change_fraction` of its pixels, from where a baseline photo
+    could have seen the target; records the answer in `seen[cam.name]`."""
+    seen[cam.name] = False
+    if not covered_by(cam, target, pre_cams, cfg.cameras):
+        return False
+    small = cam.scaled(cam.width // 4, cam.height // 4)
+    ids_b = render_view(before.state, small, shade=False).ids
+    ids_a = render_view(after.state, small, shade=False).ids
+    add, rem = change_masks(ids_b, ids_a, pre, post)
+    seen[cam.name] = float((add | rem).mean()) >= cfg.min_change_fraction
+    return seen[cam.name]
+
+
+def _clear(obj: SceneObject, others: list[SceneObject]) -> bool:
+    """Whether the bounding box of `obj` meets none of the props among `others` (other ids; the
+    furniture it may stand on or in is not a prop)."""
+    lo, hi = obj.box()
+    for other in others:
+        if other.id == obj.id or not other.movable:
+            continue
+        olo, ohi = other.box()
+        if bool(np.all(lo < ohi) and np.all(olo < hi)):
+            return False
+    return True
+
+
+def _probe(index: int, kind: str, first: Layout, last: Layout, touched: set[int], pre_cams: list[Camera],
+           rng: np.random.Generator, cfg: ChainConfig, out: Path,
+           cameras: dict[str, dict[str, object]]) -> dict[str, object]:  # fmt: skip
+    """Probe `index`: one change of `kind` made to the first and to the last state (see
+    `ChainConfig.probes`), its views rendered in both; returns its chain.json entry."""
+    chosen = None
+    for _ in range(cfg.change_tries):
+        after_last = copy.deepcopy(last)
+        change = _one_change(kind, after_last, rng, cfg.change_config, cfg.layout, touched)
+        after_first = copy.deepcopy(first)
+        after_first.state.objects = [o for o in after_first.state.objects if o.id != change.object_id]
+        if change.after is not None:
+            if not _clear(change.after, after_first.state.objects):
+                continue  # a prop of the first state stands there
+            after_first.state.objects.append(change.after)
+        pre = {change.object_id} if change.before is not None else set()
+        post = {change.object_id} if change.after is not None else set()
+        targets = [(o.box()[0] + o.box()[1]) / 2 for o in (change.before, change.after) if o is not None]
+        shown: dict[str, bool] = {}
+
+        def shows(cam: Camera, target: np.ndarray, seen: dict[str, bool] = shown, p: set[int] = pre,
+                  q: set[int] = post, a: Layout = after_last) -> bool:  # fmt: skip
+            return _shows(cam, target, last, a, p, q, pre_cams, cfg, seen)
+
+        count = cfg.cameras.post_views
+        views = targeted_views(after_last, targets, count, rng, cfg.cameras, f"p{index}", shows)
+        chosen = (change, after_first, after_last, pre, post, views)
+        if sum(shown.get(cam.name, False) for cam in views) >= cfg.min_showing_views * len(views):
+            break
+    if chosen is None:
+        raise ChangeError(f"probe {index}: every {kind} drawn meets a prop of the first state")
+    change, after_first, after_last, pre, post, views = chosen
+    fractions: dict[str, dict[str, float]] = {}
+    for tag, before, after in (("first", first, after_first), ("last", last, after_last)):
+        folder = out / "probes" / str(index) / tag
+        fractions[tag] = {}
+        for cam in views:
+            image = render_view(after.state, cam, cfg.supersample, True, True)
+            add, rem = change_masks(render_view(before.state, cam, shade=False).ids, image.ids, pre, post)
+            _save_png(folder / "images" / f"{cam.name}.png", image.image)  # type: ignore[arg-type]
+            _save_png(folder / "masks" / f"{cam.name}_addition.png", add)
+            _save_png(folder / "masks" / f"{cam.name}_removal.png", rem)
+            fractions[tag][cam.name] = float((add | rem).mean())
+    for cam in views:
+        cameras[cam.name] = {**cam.to_dict(), "split": f"probe{index}"}
+    return {"probe": index, "kind": change.op, "object": change.object_id, "name": change.name,
+            "views": fractions}  # fmt: skip

@@ -52,7 +52,22 @@ def test_every_step_is_photographed_where_its_change_shows(tmp_path: Path) -> No
                         for j in (k, 0))  # fmt: skip
             assert keep.mean() > 0.5
             assert np.abs(now - was).mean(-1)[keep].max() <= cfg.shade_tolerance + 1.5 / 255
-    first = ChainConfig(steps=1, supersample=1, min_showing_views=0.0, cameras=cfg.cameras)
+    # Each probe changes an object no step touched, in the first state and in the last, and shows.
+    assert [p["kind"] for p in doc["probes"]] == list(cfg.probes)
+    touched = {step["object"] for step in doc["steps"]}
+    for probe in doc["probes"]:
+        assert probe["object"] not in touched
+        for tag in ("first", "last"):
+            views = probe["views"][tag]
+            shown = [f >= cfg.min_change_fraction for f in views.values()]
+            assert sum(shown) >= cfg.min_showing_views * len(shown)
+            for name in views:
+                masks = tmp_path / "probes" / str(probe["probe"]) / tag / "masks"
+                add, rem = (np.asarray(Image.open(masks / f"{name}_{kind}.png")) > 127
+                            for kind in ("addition", "removal"))  # fmt: skip
+                assert (add | rem).mean() == views[name]
+                assert not add.any() if probe["kind"] == "remove" else add.any()
+    first = ChainConfig(steps=1, supersample=1, min_showing_views=0.0, cameras=cfg.cameras, probes=())
     plain = json.loads((generate_chain(tmp_path / "plain", first) / "chain.json").read_text())["steps"][0]
     assert plain["object"] != doc["steps"][0]["object"]
     assert sum(f >= cfg.min_change_fraction for f in plain["views"].values()) < 2, plain
