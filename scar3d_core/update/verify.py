@@ -11,7 +11,8 @@ baseline render and the photo disagree by clearly more than they do on a ring ju
 mask's component (the ring carries the local level of render error: texture, blur, lighting).
 The update seeds, fits and selects new Gaussians in the evidence only, and a Gaussian that
 detection selected for removal is deleted only when most of its blending weight in the views
-falls on evidence (`removal_vote`): an object the photos show still standing stays. Where the
+falls on evidence (`removal_vote`): an object the photos show still standing stays, and
+the Gaussians no view sees (its inside) follow the vote of their 3D cluster (`hidden`). Where the
 removal Gaussians draw most of a pixel, the pixel is evidence only if deleting them brings the
 render closer to the photo (`explain`): where the baseline renders a view poorly (a viewpoint its
 photos never came near), the photo disagrees with the render everywhere, and a removal detected
