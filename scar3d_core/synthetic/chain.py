@@ -163,16 +163,8 @@ def generate_chain(out_dir: str | Path, config: ChainConfig | None = None) -> Pa
                 break
         history.append(change)
         touched.add(change.object_id)
-        fractions = {}
+        fractions = _photograph(out / "steps" / str(k), views, before, room, changed_pre, changed_post, cfg)
         for cam in views:
-            after = render_view(room.state, cam, cfg.supersample, True, True)
-            ids_before = render_view(before.state, cam, shade=False).ids
-            add, rem = change_masks(ids_before, after.ids, changed_pre, changed_post)
-            folder = out / "steps" / str(k)
-            _save_png(folder / "images" / f"{cam.name}.png", after.image)  # type: ignore[arg-type]
-            _save_png(folder / "masks" / f"{cam.name}_addition.png", add)
-            _save_png(folder / "masks" / f"{cam.name}_removal.png", rem)
-            fractions[cam.name] = float((add | rem).mean())
             cameras[cam.name] = {**cam.to_dict(), "split": f"step{k}"}
         _write_tests(out / "tests" / str(k), room, tests, first, touched, cfg)
         steps.append({"step": k, "kind": change.op, "scheduled": kind, "object": change.object_id,
@@ -265,16 +257,24 @@ def _probe(index: int, kind: str, first: Layout, last: Layout, touched: set[int]
     change, after_first, after_last, pre, post, views = chosen
     fractions: dict[str, dict[str, float]] = {}
     for tag, before, after in (("first", first, after_first), ("last", last, after_last)):
-        folder = out / "probes" / str(index) / tag
-        fractions[tag] = {}
-        for cam in views:
-            image = render_view(after.state, cam, cfg.supersample, True, True)
-            add, rem = change_masks(render_view(before.state, cam, shade=False).ids, image.ids, pre, post)
-            _save_png(folder / "images" / f"{cam.name}.png", image.image)  # type: ignore[arg-type]
-            _save_png(folder / "masks" / f"{cam.name}_addition.png", add)
-            _save_png(folder / "masks" / f"{cam.name}_removal.png", rem)
-            fractions[tag][cam.name] = float((add | rem).mean())
+        fractions[tag] = _photograph(out / "probes" / str(index) / tag, views, before, after, pre, post, cfg)
     for cam in views:
         cameras[cam.name] = {**cam.to_dict(), "split": f"probe{index}"}
     return {"probe": index, "kind": change.op, "object": change.object_id, "name": change.name,
             "views": fractions}  # fmt: skip
+
+
+def _photograph(folder: Path, views: list[Camera], before: Layout, after: Layout, pre: set[int],
+                post: set[int], cfg: ChainConfig) -> dict[str, float]:  # fmt: skip
+    """Render `views` of `after` into `folder`/images, with the change from `before` (objects `pre`
+    changed in `before`, `post` in `after`) into `folder`/masks; returns each view's changed
+    fraction."""
+    fractions = {}
+    for cam in views:
+        image = render_view(after.state, cam, cfg.supersample, True, True)
+        add, rem = change_masks(render_view(before.state, cam, shade=False).ids, image.ids, pre, post)
+        _save_png(folder / "images" / f"{cam.name}.png", image.image)  # type: ignore[arg-type]
+        _save_png(folder / "masks" / f"{cam.name}_addition.png", add)
+        _save_png(folder / "masks" / f"{cam.name}_removal.png", rem)
+        fractions[cam.name] = float((add | rem).mean())
+    return fractions
