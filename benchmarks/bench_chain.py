@@ -30,8 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
+from scar3d_core.detect.detect import DetectionResult  # noqa: E402
 from scar3d_core.errors import Scar3dError  # noqa: E402
-from scar3d_core.eval.detection import batch_scores  # noqa: E402
+from scar3d_core.eval.detection import BatchScores, batch_scores  # noqa: E402
 from scar3d_core.eval.metrics import psnr  # noqa: E402
 from scar3d_core.pipeline import (  # noqa: E402
     BaselineConfig,
@@ -47,6 +48,7 @@ from scar3d_core.render import rasterize  # noqa: E402
 from scar3d_core.scene.bundle import Bundle, load_bundle  # noqa: E402
 from scar3d_core.scene.camera import Camera  # noqa: E402
 from scar3d_core.scene.imageio import load_image  # noqa: E402
+from scar3d_core.sfm.localize import Registration  # noqa: E402
 from scar3d_core.synthetic.chain import ChainConfig, generate_chain  # noqa: E402
 from scar3d_core.train import TrainConfig  # noqa: E402
 from service.storage import Storage  # noqa: E402
@@ -100,7 +102,7 @@ def test_cameras(first: Bundle, chain: Path, names: list[str], gt: dict[str, Cam
 
 def _scored_detection(
     bundle: Path, images: Path, masks: Path, result: Path, cfg: PipelineConfig
-) -> tuple[list, object, object]:
+) -> tuple[list[Registration], DetectionResult, BatchScores]:
     """Detection of the batch `images` against `bundle` into `result`, scored against the ground
     truth `masks` (<cam>_addition.png, <cam>_removal.png): (registrations, detection, scores)."""
     regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
@@ -132,9 +134,9 @@ def _probe_rows(work: Path, chain: Path, doc: dict, last: Path, cfg: PipelineCon
                 print(f"probe {probe['probe']} on {bundle.name}: {exc}", flush=True)
                 row[tag] = {"f1": 0.0, "iou": 0.0, "registered": "0", "objects": 0, "failed": True}
                 continue
-            row[tag] = {"f1": scores.f1, "iou": scores.iou,  # type: ignore[attr-defined]
+            row[tag] = {"f1": scores.f1, "iou": scores.iou,
                         "registered": f"{sum(r.registered for r in regs)}/{len(regs)}",
-                        "objects": len(detection.objects)}  # type: ignore[attr-defined]  # fmt: skip
+                        "objects": len(detection.objects)}  # fmt: skip
         rows.append(row)
         print(json.dumps(row), flush=True)
     return rows
@@ -162,7 +164,7 @@ def _run_steps(
     for old in (chain / "tests" / "v1").glob("*.pt"):
         old.unlink()
     base_photo, _ = _unchanged_psnr(bundle, chain / "tests" / "0", tests, test_cams)
-    rows = []
+    rows: list[dict] = []
     photos_bytes, changed_gaussians = 0, 0
     version = 1
     for step in doc["steps"][:steps]:
