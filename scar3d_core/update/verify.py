@@ -168,7 +168,8 @@ def verify(
         delete = ev >= cfg.removal_vote * det
         unseen = det <= 0
         if cfg.hidden == "region":
-            delete[unseen] = _cluster_votes(model, cameras, removed, ev, det, cfg)[unseen]
+            if bool(unseen.any()):  # clustering costs a pass over every removal Gaussian
+                delete[unseen] = _cluster_votes(model, cameras, removed, ev, det, cfg)[unseen]
         elif cfg.hidden == "detection":
             delete[unseen] = True
         else:
