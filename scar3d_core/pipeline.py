@@ -33,6 +33,7 @@ from scar3d_core.scene.gaussians import spatial_order
 from scar3d_core.scene.imageio import load_image, save_image
 from scar3d_core.scene.ply import read_ply
 from scar3d_core.sfm.align import centre_displacement_px, relative_rotation_deg, umeyama
+from scar3d_core.sfm.features import FeatureConfig
 from scar3d_core.sfm.fold import (
     FoldConfig,
     FoldView,
@@ -109,7 +110,9 @@ def build_baseline(
         sfm = reconstruct(images_dir, tmp, cfg.sfm, lambda s, f: report(f"sfm: {s}", 0.3 * f))
         model = read_sfm_model(sfm.model_dir)
         report("sfm: feature index for localization", 0.3)
-        build_index(sfm.model_dir, images_dir, cfg.index).save(sfm.model_dir / FEATURE_INDEX)
+        database = sfm.database if _same_sift(cfg.sfm, cfg.index.features) else None  # else recomputed
+        index = build_index(sfm.model_dir, images_dir, cfg.index, database=database)
+        index.save(sfm.model_dir / FEATURE_INDEX)
         every = cfg.holdout_every
         held = [c for i, c in enumerate(model.cameras) if every and i % every == 0]
         train_cams = [c for i, c in enumerate(model.cameras) if not (every and i % every == 0)]
@@ -135,6 +138,16 @@ def build_baseline(
                               extra={"build": {k: v for k, v in rep.items() if k != "history"}})  # fmt: skip
     report("done", 1.0)
     return bundle, rep
+
+
+def _same_sift(sfm: SfmConfig, features: FeatureConfig) -> bool:
+    """Whether the SfM's feature extraction is the one the index wants (its database can be read)."""
+    return (
+        sfm.max_num_features == features.max_num_features
+        and sfm.peak_threshold == features.peak_threshold
+        and sfm.domain_size_pooling == features.domain_size_pooling
+        and not sfm.estimate_affine_shape
+    )
 
 
 def import_baseline(ply: str | Path, colmap_dir: str | Path, images_dir: str | Path, out: str | Path,

@@ -16,6 +16,7 @@ import os
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -93,8 +94,15 @@ def build_index(
     images_dir: Path,
     config: FeatureIndexConfig | None = None,
     progress: Callable[[int, int], None] | None = None,
+    database: Path | None = None,
 ) -> FeatureIndex:
-    """Recompute SIFT on the registered images of the model in `sfm_dir` (images in `images_dir`)."""
+    """Recompute SIFT on the registered images of the model in `sfm_dir` (images in `images_dir`).
+
+    `database`: the COLMAP database the model was mapped from, its SIFT extracted with
+    `config.features` (as `reconstruct` does with `SfmConfig`'s equal defaults). Its keypoints and
+    descriptors are read instead of recomputed: the same values (COLMAP's extraction of the same
+    files), without a second extraction.
+    """
     cfg = config or FeatureIndexConfig()
     try:
         rec = pycolmap.Reconstruction(str(sfm_dir))
@@ -103,14 +111,19 @@ def build_index(
     point_ids = sorted(rec.points3D.keys())
     row_of = {pid: i for i, pid in enumerate(point_ids)}
     points = np.array([rec.points3D[pid].xyz for pid in point_ids], np.float64).reshape(-1, 3)
-    extractor = SiftExtractor(cfg.features)
+    extractor = SiftExtractor(cfg.features) if database is None else None
+    stored = pycolmap.Database.open(str(database)) if database is not None else None
     images = sorted((im for im in rec.images.values() if im.has_pose), key=lambda im: im.name)
     names, cameras, descriptors, rows, retrieval = [], [], [], [], []
     for k, image in enumerate(images):
         path = images_dir / image.name
         if not path.is_file():
             raise Scar3dError(f"{path}: baseline image named in the SfM model is missing")
-        xy, scale, desc = extractor.extract(load_image(path))
+        if stored is not None:
+            xy, scale, desc = _stored_features(stored, image.image_id)
+        else:
+            assert extractor is not None
+            xy, scale, desc = extractor.extract(load_image(path))
         model_xy = np.array([p.xy for p in image.points2D if p.has_point3D()], np.float64).reshape(-1, 2)
         model_ids = np.array([p.point3D_id for p in image.points2D if p.has_point3D()], np.int64)
         keep, which = _tie(xy, model_xy, cfg.keypoint_tolerance)
@@ -124,8 +137,21 @@ def build_index(
         retrieval.append(padded)
         if progress is not None:
             progress(k + 1, len(images))
+    if stored is not None:
+        stored.close()
     stacked = np.stack(retrieval) if retrieval else np.zeros((0, cfg.retrieval_features, 128), np.float32)
     return FeatureIndex(names, cameras, descriptors, rows, points, stacked)
+
+
+def _stored_features(database: Any, image_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An image's SIFT as COLMAP's feature extraction stored it, as `SiftExtractor.extract` gives it:
+    xy [M, 2] float64, scale [M] float32 (COLMAP's `FeatureKeypoint::ComputeScale`, in float32 as
+    there), descriptors [M, 128] float32 unit vectors."""
+    keypoints = np.asarray(database.read_keypoints(image_id), np.float32).reshape(-1, 6)  # x, y, a11..a22
+    a11, a12, a21, a22 = keypoints[:, 2], keypoints[:, 3], keypoints[:, 4], keypoints[:, 5]
+    scale = (np.sqrt(a11 * a11 + a21 * a21) + np.sqrt(a12 * a12 + a22 * a22)) / np.float32(2.0)
+    desc = np.asarray(database.read_descriptors(image_id).data).reshape(len(keypoints), -1)
+    return keypoints[:, :2].astype(np.float64), scale.astype(np.float32), dequantise(desc)
 
 
 def _tie(xy: np.ndarray, model_xy: np.ndarray, tolerance: float) -> tuple[np.ndarray, np.ndarray]:

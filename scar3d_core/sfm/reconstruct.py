@@ -118,6 +118,7 @@ class SfmResult:
     attempt: str
     seconds: float
     history: list[dict[str, Any]]
+    database: Path  # the COLMAP database the model was mapped from (features, matches)
 
     @property
     def fraction(self) -> float:
@@ -209,7 +210,7 @@ def reconstruct(
         models = pycolmap.incremental_mapping(
             db, images_dir, folder / "sparse", options=_pipeline(attempt, cfg)
         )
-        result = _pick(models, folder / "sparse", names, attempt.name, start, history)
+        result = _pick(models, folder / "sparse", names, attempt.name, start, history, db)
         history.append({"attempt": attempt.name, "registered": len(result.registered) if result else 0,
                         "models": [m.num_reg_images() for m in models.values()]})  # fmt: skip
         if result is not None and (best is None or len(result.registered) > len(best.registered)):
@@ -230,7 +231,7 @@ def reconstruct(
         models = pycolmap.incremental_mapping(
             db, images_dir, out, options=_pipeline(cfg.bridge, cfg), input_path=best.model_dir
         )
-        bridged = _pick(models, out, names, f"{best.attempt}+bridge", start, history)
+        bridged = _pick(models, out, names, f"{best.attempt}+bridge", start, history, db)
         history.append({"attempt": "bridge", "registered": len(bridged.registered) if bridged else 0,
                         "models": [m.num_reg_images() for m in models.values()]})  # fmt: skip
         if bridged is not None and len(bridged.registered) > len(best.registered):
@@ -263,7 +264,7 @@ def _pipeline(attempt: SfmAttempt, cfg: SfmConfig) -> Any:
 
 
 def _pick(models: dict[int, Any], sparse: Path, names: list[str], attempt: str, start: float,
-          history: list[dict[str, Any]]) -> SfmResult | None:  # fmt: skip
+          history: list[dict[str, Any]], database: Path) -> SfmResult | None:  # fmt: skip
     """The largest of `models`, written under sparse/<key> (or directly in `sparse` when it holds one)."""
     if not models:
         return None
@@ -278,4 +279,5 @@ def _pick(models: dict[int, Any], sparse: Path, names: list[str], attempt: str, 
             if n in others else "too few verified matches to the registered images")
         for n in names if n not in registered
     }  # fmt: skip
-    return SfmResult(rec, model_dir, registered, unregistered, attempt, time.perf_counter() - start, history)
+    return SfmResult(rec, model_dir, registered, unregistered, attempt, time.perf_counter() - start, history,
+                     database)  # fmt: skip

@@ -5,8 +5,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from scar3d_core.colmap_import import pycolmap
+from scar3d_core.pipeline import _same_sift
+from scar3d_core.scene.imageio import load_image
 from scar3d_core.sfm import SfmConfig, SfmError, reconstruct
 from scar3d_core.sfm.align import pose_errors, umeyama
+from scar3d_core.sfm.features import FeatureConfig, SiftExtractor
+from scar3d_core.sfm.index import _stored_features
 from scar3d_core.sfm.model import read_sfm_model
 from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
 from scar3d_core.synthetic.cameras import CameraConfig
@@ -38,6 +43,23 @@ def test_reconstruct_a_generated_walk(tmp_path: Path) -> None:
     assert errors.median_rotation_deg < 0.3
     assert errors.median_center_error_fraction < 0.01
     assert len(model.points) > 1000
+    # The feature index reads the SfM database instead of extracting again: the same values.
+    database = pycolmap.Database.open(str(result.database))
+    extractor = SiftExtractor(FeatureConfig())
+    for image in sorted(result.reconstruction.images.values(), key=lambda im: im.name)[:3]:
+        stored = _stored_features(database, image.image_id)
+        fresh = extractor.extract(load_image(scene.root / "pre" / "images" / image.name))
+        assert len(stored[0]) == len(image.points2D) == len(fresh[0]) > 100
+        for a, b in zip(stored, fresh, strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
+    database.close()
+
+
+def test_the_index_reads_the_sfm_database_only_when_its_sift_is_the_same() -> None:
+    assert _same_sift(SfmConfig(), FeatureConfig())  # the defaults agree
+    assert not _same_sift(SfmConfig(domain_size_pooling=False), FeatureConfig())
+    assert not _same_sift(SfmConfig(), FeatureConfig(max_num_features=1024))
+    assert not _same_sift(SfmConfig(estimate_affine_shape=True), FeatureConfig())
 
 
 @pytest.mark.slow
@@ -48,7 +70,9 @@ def test_sequential_pairing_registers_a_walk(tmp_path: Path) -> None:
         ScenarioConfig(layout_seed=1), cameras=CameraConfig(pre_views=30, post_views=1, test_views=0)
     )
     scene = load_scene(generate_scenario(tmp_path / "scene", config))
-    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm", SfmConfig(max_exhaustive_images=10))
+    # Plain SIFT (no DSP): the pairing is under test, not the descriptors; 8x faster to extract.
+    sfm = SfmConfig(max_exhaustive_images=10, domain_size_pooling=False)
+    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm", sfm)
     assert result.fraction >= 0.95, result.history
 
 
