@@ -130,6 +130,13 @@ class Settings(BaseSettings):
     def scratch_dir(self) -> Path:
         return self.data_dir / "scratch"
 
+    @property
+    def index_cache_dir(self) -> Path:
+        """Feature indexes built for versions that carry none (imports), keyed by the bundle's hashes;
+        kept between jobs so a retry or a second job on such a version does not build it again.
+        `localize.cache_dir` of the pipeline config, when set, is used instead."""
+        return self.data_dir / "cache" / "index"
+
     @cached_property
     def pipeline(self) -> PipelineConfig:
         return load_config(PipelineConfig, self.pipeline_config)

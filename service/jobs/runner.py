@@ -351,8 +351,9 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
     by_client = _fetch_images(storage, batch, work / "photos")
     intrinsics, priors = _camera_options(batch.options, by_client)
     cfg = settings.pipeline
-    # A feature index built for a base without one (an import): once per job, for registration and fold.
-    index_cache = cfg.localize.cache_dir or str(work / "index")
+    # A feature index built for a base without one (an import): once, kept for this job's fold, its
+    # retries and any other job on the same version.
+    index_cache = cfg.localize.cache_dir or str(settings.index_cache_dir)
     result_key = _stored_result(job, storage, base.number)
     if result_key is not None:  # an earlier attempt stored it: do not register and detect again
         reporter("prepare: reusing the change result of an earlier attempt", 0.05)

@@ -210,6 +210,8 @@ def test_a_store_failure_in_the_commit_then_a_retry_killed_at_every_stage(
     assert not point.exists()
     assert _versions(site) == versions  # no version appeared
     assert _version_folders(faulty) == len(versions)  # nothing at the new version's key
+    index_cache = faulty.root / "data" / "cache" / "index"  # version 1 was imported without one
+    assert len(list(index_cache.glob("*.npz"))) == 1
 
     points = [_failpoint(faulty, name, action) for name, action in CRASH_POINTS.items()]
     again = site.post(f"/v1/jobs/{job['id']}/retry")
@@ -229,6 +231,7 @@ def test_a_store_failure_in_the_commit_then_a_retry_killed_at_every_stage(
     assert bundle.status_code == 200 and len(bundle.content) > 0
     scratch = faulty.root / "data" / "scratch"
     assert list(scratch.glob(f"job_{done['id']}_*")) == []  # the dead attempts' work folders are gone
+    assert len(list(index_cache.glob("*.npz"))) == 1  # the attempts reused the index, none left a copy
     _problem(site.post(f"/v1/jobs/{done['id']}/retry"), 409, "job-not-retryable")
     assert site.get(f"/v1/jobs/{job['id']}").json()["state"] == "failed"  # the first job's history stays
 
