@@ -5,6 +5,9 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PACKAGES := scar3d_core service
 PYTEST_ARGS ?=
+# The tests' processes (pytest-xdist; 0: one process). Two keep both cores busy while a test waits on
+# a server; each test file runs in one process, so a file's servers and imports are set up once.
+PYTEST_WORKERS ?= 2
 
 .PHONY: venv browser test lint typecheck pytest demo bench clean
 
@@ -33,7 +36,7 @@ browser:
 		{ echo "the browser test needs Chromium at $(CHROMIUM): install Debian's chromium or set CHROMIUM=/path"; exit 1; }
 
 pytest: $(STAMP) browser
-	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) $(BIN)/pytest $(PYTEST_ARGS)
+	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) $(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 test: lint typecheck pytest
 

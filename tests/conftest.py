@@ -4,10 +4,12 @@ post-change batch, a baseline bundle) built once per session."""
 from __future__ import annotations
 
 import os
+import shutil
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 
 
 @dataclass
@@ -30,14 +32,21 @@ def synthetic_site(tmp_path_factory: pytest.TempPathFactory) -> SyntheticSite:
     from scar3d_core.train import TrainConfig
 
     # SCAR3D_TEST_CACHE: a folder to keep the site in between runs (while working on these tests).
+    # Under pytest-xdist the workers of one run share the folder above their own, and one builds it.
     cache = os.environ.get("SCAR3D_TEST_CACHE")
-    root = Path(cache) / "synthetic_site" if cache else tmp_path_factory.mktemp("synthetic_site")
-    if not (root / "bundle" / "manifest.json").is_file():
-        config = replace(ScenarioConfig(layout_seed=1, change="remove", objects=1),
-                         cameras=CameraConfig(pre_views=30, post_views=4, test_views=0))  # fmt: skip
-        scene = load_scene(generate_scenario(root / "scene", config))
-        train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
-        build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent
+    root = Path(cache) / "synthetic_site" if cache else shared / "synthetic_site"
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with FileLock(str(root) + ".lock"):
+        if not (root / "bundle" / "manifest.json").is_file():
+            shutil.rmtree(root, ignore_errors=True)  # a build that was interrupted
+            config = replace(ScenarioConfig(layout_seed=1, change="remove", objects=1),
+                             cameras=CameraConfig(pre_views=30, post_views=4, test_views=0))  # fmt: skip
+            scene = load_scene(generate_scenario(root / "scene", config))
+            train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
+            build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
     scene = load_scene(root / "scene")
     pre = sorted((scene.root / "pre" / "images").iterdir())
     post = sorted((scene.root / "post" / "images").iterdir())

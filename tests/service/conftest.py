@@ -24,6 +24,8 @@ SMALL_PIPELINE = {
         "train": {"iterations": 60, "densify_from": 30, "densify_every": 30, "max_gaussians": 20000}
     },
     "update": {"iterations": 20},
+    # Photometric refinement is tested in tests/sfm; here it would add 2 s per photo to every job.
+    "localize": {"refine": {"enabled": False}},
 }
 
 

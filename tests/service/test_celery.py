@@ -24,7 +24,7 @@ from tests.service.conftest import (
     _postgres_database,
     wait_job,
 )
-from tests.service.test_http import _files, _import_files
+from tests.service.test_http import _bundle_zip, _files
 
 pytestmark = pytest.mark.slow
 
@@ -109,8 +109,7 @@ def test_two_workers_keep_per_site_order_and_finish_a_killed_workers_job(
     for site in sites:
         assert client.post("/v1/sites", json={"name": site}).status_code == 201
     imports = [
-        client.post(f"/v1/sites/{s}/baseline", files=_import_files(synthetic_site)).json()["id"]
-        for s in sites
+        client.post(f"/v1/sites/{s}/baseline", files=_bundle_zip(synthetic_site)).json()["id"] for s in sites
     ]
     post = _files(synthetic_site.post_images)
     batches = {

@@ -23,7 +23,7 @@ from service.client import Client
 from service.images import ADDITION_RGB, MASK_ON, REMOVAL_RGB
 from tests.conftest import SyntheticSite
 from tests.service.conftest import Server, admin, wait_job
-from tests.service.test_http import _files, _import_files, _key
+from tests.service.test_http import _bundle_zip, _files, _key
 
 pytestmark = pytest.mark.slow
 
@@ -68,7 +68,7 @@ def dashboard(tmp_path_factory: pytest.TempPathFactory, synthetic_site: Syntheti
             for name in ("lab", "other"):
                 assert a.post("/v1/sites", json={"name": name, "description": "test"}).status_code == 201
         writer = _key(server, "lab", "write")
-        answer = writer.post("/v1/sites/lab/baseline", files=_import_files(synthetic_site))
+        answer = writer.post("/v1/sites/lab/baseline", files=_bundle_zip(synthetic_site))
         assert answer.status_code == 202, answer.text
         assert wait_job(writer, answer.json()["id"])["state"] == "succeeded"
         answer = writer.post("/v1/sites/lab/batches", files=_files(synthetic_site.post_images))

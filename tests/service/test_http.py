@@ -47,6 +47,18 @@ def _key(server: Server, site: str, scope: str) -> httpx.Client:
     )
 
 
+def _bundle_zip(site: SyntheticSite) -> list[tuple[str, tuple[str, bytes, str]]]:
+    """The synthetic bundle as a bundle.zip upload: it carries its feature index, so a batch on the
+    imported version does not build one (the COLMAP import below, tested here and in test_faults,
+    does; 40 s on two cores)."""
+    root = Path(site.bundle.root)  # type: ignore[attr-defined]
+    data = io.BytesIO()
+    with zipfile.ZipFile(data, "w") as archive:
+        for path in sorted(p for p in root.rglob("*") if p.is_file()):
+            archive.write(path, f"site-v1/{path.relative_to(root).as_posix()}")
+    return [("bundle", ("bundle.zip", data.getvalue(), "application/zip"))]
+
+
 def _import_files(site: SyntheticSite) -> list[tuple[str, tuple[str, bytes, str]]]:
     root = Path(site.bundle.root)  # type: ignore[attr-defined]
     files = _files(sorted((root / "images").iterdir()))

@@ -22,7 +22,7 @@ from service.demo import free_port
 from service.storage import Storage
 from tests.conftest import SyntheticSite
 from tests.service.conftest import ADMIN_KEY, Server, wait_job
-from tests.service.test_http import _files, _import_files
+from tests.service.test_http import _bundle_zip, _files
 
 BUCKET = "scar3d-test"
 LARGE_BYTES = 96 * 1024 * 1024
@@ -103,7 +103,7 @@ def test_a_service_on_s3_storage(
         ) as a:
             assert a.post("/v1/sites", json={"name": "cloud"}).status_code == 201
             job = wait_job(
-                a, a.post("/v1/sites/cloud/baseline", files=_import_files(synthetic_site)).json()["id"]
+                a, a.post("/v1/sites/cloud/baseline", files=_bundle_zip(synthetic_site)).json()["id"]
             )
             assert job["state"] == "succeeded", job
             batch = wait_job(
