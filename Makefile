@@ -7,6 +7,7 @@ PACKAGES := scar3d_core service
 PYTEST_ARGS ?=
 # The tests' processes (pytest-xdist; 0: one process). Two keep both cores busy while a test waits on
 # a server; each test file runs in one process, so a file's servers and imports are set up once.
+# Files go out in collection order (not fewest-tests-last), so the long service files start early.
 PYTEST_WORKERS ?= 2
 
 .PHONY: venv browser test lint typecheck pytest demo bench clean
@@ -36,7 +37,7 @@ browser:
 		{ echo "the browser test needs Chromium at $(CHROMIUM): install Debian's chromium or set CHROMIUM=/path"; exit 1; }
 
 pytest: $(STAMP) browser
-	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) $(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
+	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) $(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 test: lint typecheck pytest
 

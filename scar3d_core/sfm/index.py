@@ -3,9 +3,10 @@
 Localizing a new photo needs, for each baseline image, descriptors tied to the model's `points3D`.
 The SfM model keeps the keypoints but not the descriptors, so they are recomputed from the bundle's
 images with the same SIFT settings and each recomputed keypoint is tied to the model keypoint at the
-same position (within `FeatureIndexConfig.keypoint_tolerance`). This takes about a second per
-image on two cores, so the index is written into the bundle when a baseline is built
-(`sfm/features.npz`) and, for bundles without one, into `cache_dir` keyed by the bundle's hashes.
+same position (within `FeatureIndexConfig.keypoint_tolerance`). This takes 1.6 s per 320x240 image
+on two cores (DSP-SIFT), so the index is written into the bundle when a baseline is built
+(`sfm/features.npz`, read from the SfM's own database there instead of extracted again) and, for
+bundles without one, into `cache_dir` keyed by the bundle's hashes.
 """
 
 from __future__ import annotations

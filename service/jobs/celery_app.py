@@ -18,7 +18,7 @@ from datetime import timedelta
 
 from celery import Celery
 from sqlalchemy import or_, select, update
-from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.orm import Session, configure_mappers, sessionmaker
 
 from service.config import Settings
 from service.db.models import Job, utcnow
@@ -130,8 +130,20 @@ def sweep(settings: Settings, factory: sessionmaker[Session], dispatch: CeleryDi
     send_webhooks(settings, factory)
 
 
+def prepare_fork() -> None:
+    """Finish what a thread of the worker's main process could be doing, under a lock, when the
+    prefork pool forks a child: the child inherits the lock held, by a thread it does not have.
+
+    SQLAlchemy configures the ORM mappers on their first use, under a process-wide lock. Seen: the
+    sweeper's first query configured them while the pool forked; the child's first query then
+    waited on that lock for ever, and its job never ran. Configured here, before the sweeper
+    starts, no later query takes the lock."""
+    configure_mappers()
+
+
 def start_sweeper(settings: Settings) -> threading.Event:
     """Run `sweep` every `settings.sweep_s` in a daemon thread; set the returned event to stop it."""
+    prepare_fork()
     stop = threading.Event()
     factory = make_sessionmaker(make_engine(settings.resolved_database_url))
     dispatch = CeleryDispatcher(settings, factory)

@@ -76,7 +76,11 @@ def imported(server: Server, synthetic_site: SyntheticSite) -> dict[str, object]
     with admin(server) as a:
         assert a.post("/v1/sites", json={"name": "lab", "description": "test room"}).status_code == 201
     writer = _key(server, "lab", "write")
-    answer = writer.post("/v1/sites/lab/baseline", files=_import_files(synthetic_site))
+    # SQLite: imported from COLMAP files (the first batch builds the feature index); PostgreSQL: the
+    # bundle.zip, which carries it (test_faults runs the COLMAP import on PostgreSQL).
+    sqlite = server.env["SCAR3D_DATABASE_URL"].startswith("sqlite")
+    files = _import_files(synthetic_site) if sqlite else _bundle_zip(synthetic_site)
+    answer = writer.post("/v1/sites/lab/baseline", files=files)
     assert answer.status_code == 202, answer.text
     job = wait_job(writer, answer.json()["id"])
     assert job["state"] == "succeeded", job

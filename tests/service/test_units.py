@@ -290,3 +290,49 @@ def test_signed_links_expire_and_refuse_forgeries() -> None:
     assert not verify("other", "job-1", token, now=1_000_000_000)  # another server
     for bad in ("", "x", "³.abc", "2000000000.", token[:-1] + "0"):  # found by fuzzing: '³'.isdigit()
         assert not verify("secret", "job-1", bad, now=1_000_000_000)
+
+
+FORK_SCRIPT = """
+import importlib, os, sys, threading, time
+from sqlalchemy import select
+from service.db.models import Job
+from service.jobs.celery_app import prepare_fork
+
+if sys.argv[1] == "prepared":
+    prepare_fork()
+held = threading.Event()
+
+def configuring() -> None:  # the sweeper thread inside SQLAlchemy's mapper configuration
+    with importlib.import_module("sqlalchemy.orm.mapper")._CONFIGURE_MUTEX:
+        held.set()
+        time.sleep(60)
+
+threading.Thread(target=configuring, daemon=True).start()
+assert held.wait(30)
+child = os.fork()  # what the prefork pool does
+if child == 0:
+    select(Job).compile()  # the child's first query
+    os._exit(0)
+deadline = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < deadline:
+    if os.waitpid(child, os.WNOHANG) != (0, 0):
+        print("child finished")
+        sys.exit(0)
+    time.sleep(0.05)
+os.kill(child, 9)
+print("child waits on the lock")
+"""
+
+
+@pytest.mark.parametrize(("mode", "expected"), [("prepared", "child finished"),
+                                                ("unprepared", "child waits on the lock")])  # fmt: skip
+def test_a_forked_pool_child_does_not_wait_on_a_lock_the_sweeper_held(mode: str, expected: str) -> None:
+    """celery_app.prepare_fork: the hang seen when the pool forked while the sweeper's first query
+    configured the mappers (the unprepared case shows the test reproduces it)."""
+    import subprocess
+    import sys
+
+    timeout = "20" if mode == "prepared" else "3"
+    out = subprocess.run([sys.executable, "-c", FORK_SCRIPT, mode, timeout], capture_output=True, text=True,
+                         timeout=120, check=True)  # fmt: skip
+    assert out.stdout.strip() == expected, out.stderr[-2000:]
