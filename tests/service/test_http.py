@@ -84,7 +84,7 @@ def imported(server: Server, synthetic_site: SyntheticSite) -> dict[str, object]
     assert answer.status_code == 202, answer.text
     job = wait_job(writer, answer.json()["id"])
     assert job["state"] == "succeeded", job
-    return {"writer": writer, "job": job}
+    return {"writer": writer, "job": job, "files": "colmap" if sqlite else "bundle.zip"}
 
 
 def test_health_readiness_metrics_and_migrations_on_an_empty_database(server: Server) -> None:
@@ -231,7 +231,8 @@ def test_versions_etags_downloads_and_renders(
         "lab-v1/sfm/points3D.bin",
     } <= members
     assert sum(m.startswith("lab-v1/images/") for m in members) == 30
-    assert "lab-v1/sfm/features.npz" not in members  # an import brings no feature index
+    # A COLMAP-file import brings no feature index; the bundle.zip carries its own.
+    assert ("lab-v1/sfm/features.npz" in members) == (imported["files"] == "bundle.zip")
     render = writer.get("/v1/sites/lab/versions/1/render", params={"camera": names[0], "width": 160})
     assert render.status_code == 200 and render.headers["content-type"] == "image/png"
     image = np.array(Image.open(io.BytesIO(render.content)))
