@@ -50,7 +50,7 @@ def _key(server: Server, site: str, scope: str) -> httpx.Client:
 def _bundle_zip(site: SyntheticSite) -> list[tuple[str, tuple[str, bytes, str]]]:
     """The synthetic bundle as a bundle.zip upload: it carries its feature index, so a batch on the
     imported version does not build one (the COLMAP import below, tested here and in test_faults,
-    does; 40 s on two cores)."""
+    does; 48 s on two cores)."""
     root = Path(site.bundle.root)  # type: ignore[attr-defined]
     data = io.BytesIO()
     with zipfile.ZipFile(data, "w") as archive:
