@@ -412,13 +412,28 @@ def detect(
         ),
     ] = None,
     cache_dir: CacheDirOption = None,
+    targets: Annotated[
+        Path | None,
+        typer.Option(
+            help="cameras.json of extra cameras (no photo) in the baseline's frame: the change masks "
+            "at each are written to targets/<name>/."
+        ),
+    ] = None,
+    align_targets: Annotated[
+        bool,
+        typer.Option(
+            help="--targets is in another frame and lists 3+ baseline images to align it by; its "
+            "other entries are the targets."
+        ),
+    ] = False,
 ) -> None:
     """Register new photos, find added and removed objects, write per-view masks and change objects."""
     from dataclasses import replace
 
     from scar3d_core.configio import load_config
     from scar3d_core.detect import DetectConfig
-    from scar3d_core.pipeline import detect_batch
+    from scar3d_core.pipeline import detect_batch, read_target_cameras
+    from scar3d_core.scene.bundle import load_bundle
     from scar3d_core.sfm.localize import LocalizeConfig
 
     loc = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
@@ -428,7 +443,11 @@ def detect(
         model = det.encoder_model if encoder_model is None else str(encoder_model)
         det = replace(det, encoder=encoder or det.encoder, stage=stage or det.stage, encoder_model=model)
         given, prior_poses = _camera_inputs(intrinsics, priors)
-        regs, result, path = detect_batch(bundle, images, out, loc, det, given, prior_poses, progress=bar)
+        target_cams = None
+        if targets is not None:
+            target_cams = read_target_cameras(load_bundle(bundle), targets, align_targets)
+        regs, result, path = detect_batch(bundle, images, out, loc, det, given, prior_poses, progress=bar,
+                                          targets=target_cams)  # fmt: skip
     except (Scar3dError, ValueError) as exc:
         bar.close()
         raise _fail(exc) from exc
@@ -441,6 +460,8 @@ def detect(
                    f"removal {float(view.removal.float().mean()):.2%} of the image")  # fmt: skip
     for obj in result.objects:
         typer.echo(f"object {obj.id}: {obj.label}, {obj.gaussians} Gaussians, seen in {len(obj.views)} views")
+    if target_cams:
+        typer.echo(f"masks at {len(target_cams)} target cameras in {path / 'targets'}")
     timing = ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items())
     typer.echo(f"{len(result.objects)} change objects; {timing}; wrote {path}")
 

@@ -17,6 +17,7 @@ import torch
 from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
 from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.detect.result import read_result, write_result
+from scar3d_core.detect.targets import target_masks
 from scar3d_core.errors import Scar3dError
 from scar3d_core.eval.metrics import psnr, ssim
 from scar3d_core.render import rasterize
@@ -235,6 +236,25 @@ def read_cameras_json(path: str | Path) -> dict[str, Camera]:
     return {Path(n).stem: Camera.from_dict(e, n) for n, e in entries}
 
 
+def read_target_cameras(bundle: Bundle, path: str | Path, align: bool = False) -> list[Camera]:
+    """Target cameras for `detect_batch(targets=...)` from a cameras.json.
+
+    Without `align` every entry is a target, in the bundle's frame (e.g. entries of the bundle's own
+    cameras.json). With `align` the file is in another frame: it must also list three or more of
+    the bundle's images, through which it is mapped (`cameras_into_bundle_frame`); its other
+    entries are the targets.
+    """
+    cameras = read_cameras_json(path)
+    if align:
+        baseline = {Path(c.name).stem for c in bundle.cameras}
+        mapped = cameras_into_bundle_frame(bundle, cameras)
+        cameras = {n: c for n, c in mapped.items() if n not in baseline}
+    if not cameras:
+        besides = " besides the baseline's images" if align else ""
+        raise Scar3dError(f"{path}: no target cameras in it{besides}")
+    return [replace(c, name=n) for n, c in cameras.items()]
+
+
 def register_batch(
     bundle_dir: Bundle | str | Path,
     images: str | Path | list[Path],
@@ -303,9 +323,13 @@ def detect_batch(
     progress: Progress | None = None,
     recording: RecordingConfig | None = None,
     recording_id: str | None = None,
+    targets: list[Camera] | None = None,
 ) -> tuple[list[Registration], DetectionResult, Path]:
     """Register a batch against a bundle, detect changes, write the change result bundle to `out`
-    (with `recording.rrd` unless `recording.enabled` is off)."""
+    (with `recording.rrd` unless `recording.enabled` is off).
+
+    `targets`: extra cameras in the bundle's frame (no photo); the change masks at each are written
+    to targets/<name>/ (`detect/targets.py`)."""
     report = progress or (lambda stage, fraction: None)
     if Path(out).exists():
         raise Scar3dError(f"{out} already exists; choose a new folder or remove it first")
@@ -324,9 +348,15 @@ def detect_batch(
                                progress=lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
     detection.seconds["total_detection"] = time.perf_counter() - t0
     detection.seconds["registration"] = sum(r.seconds for r in regs)
+    target_views = None
+    if targets:
+        report(f"detect: masks at {len(targets)} target cameras", 1.0)
+        t0 = time.perf_counter()
+        target_views = target_masks(bundle.model, detection, targets, detect_config)
+        detection.seconds["targets"] = time.perf_counter() - t0
     photo_of = {cam.name: photo for cam, photo in views}
     path = write_result(out, regs, detection, {"bundle": str(bundle_dir), "base_version": bundle.version},
-                        photos=photo_of)  # fmt: skip
+                        photos=photo_of, targets=target_views)  # fmt: skip
     rec = recording or RecordingConfig()
     if rec.enabled:
         report("detect: writing the rerun recording", 1.0)

@@ -53,6 +53,7 @@ from scar3d_core.detect.residual import (
     residual_scores,
     residual_shares,
 )
+from scar3d_core.detect.targets import TargetConfig
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.render import rasterize, render_values
 from scar3d_core.render.config import RasterConfig
@@ -131,6 +132,8 @@ class DetectConfig:
     """'depth': the pixels whose depth is compared with the ring around them: 'component' (a
     component of the mask M that the region supports) or 'footprint' (where the region's selected
     Gaussians render at least `mask_share` of the pixel; independent of how wide M is)."""
+    targets: TargetConfig = field(default_factory=TargetConfig)
+    """Masks at extra target cameras, cameras that took no photo (`targets.py`, `scar3d detect --targets`)."""
     stage: str = "full"
     """'full'; or a comparison row: '3d' (voting without pruning), '2d' (the masks M only, the
     paper's Feature-Diff), 'pixel' (Pixel-Diff) or 'ssim' (SSIM-Diff)."""
@@ -151,6 +154,7 @@ class ViewResult:
     render: Tensor  # [H, W, 3] the baseline rendered at the view
     regions: list[dict[str, object]] = field(default_factory=list)  # per-view labelled components
     owner: Tensor | None = None  # [H, W] int64: the change object id of each masked pixel, -1 elsewhere
+    depth: Tensor | None = None  # [H, W] float64 baseline depth detection compared (`median_depth`); 0: none
 
     @property
     def change(self) -> Tensor:
@@ -256,8 +260,9 @@ def detect_changes(
         extra = _residual_masks(model, views, features, baseline_photos, enc, cfg)
         masks = [m | e for m, e in zip(masks, extra, strict=True)]
         seconds["residual"] = time.perf_counter() - t0
-    results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren)
-               for (cam, _), m, a, b, ren in zip(views, masks, m1s, m2s, renders, strict=True)]  # fmt: skip
+    results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren, depth=dep)
+               for (cam, _), m, a, b, ren, dep
+               in zip(views, masks, m1s, m2s, renders, depths, strict=True)]  # fmt: skip
     if cfg.stage in ("2d", "pixel", "ssim"):
         for r, m, (_, photo) in zip(results, masks, views, strict=True):
             r.addition = (

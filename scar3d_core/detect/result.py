@@ -4,7 +4,9 @@ Beyond DESIGN.md's list, each registered view also holds `photo.png` (the photo 
 it) and `render.png` (the base version rendered from the view's registered camera, what the photo
 was compared with), and `gaussians.npz` holds, per removal object, the indices into the base version's
 `scene.ply` of the Gaussians to delete (`object_<id>`): what `scar3d update` needs, so a result
-folder is enough to update the scene.
+folder is enough to update the scene. Masks at extra target cameras (`detect/targets.py`, `scar3d
+detect --targets`) go to targets/<name>/{change,addition,removal,render}.png and result.json's
+`targets` list (name, camera, mask files, regions, changed fraction).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from torch import Tensor
 
 from scar3d_core.detect.detect import ChangeObject, DetectionResult
 from scar3d_core.detect.regions import REMOVAL
+from scar3d_core.detect.targets import TargetMasks
 from scar3d_core.errors import Scar3dError
 from scar3d_core.scene.bundle import atomic_folder
 from scar3d_core.scene.camera import Camera
@@ -38,12 +41,14 @@ def write_result(
     detection: DetectionResult,
     extra: dict[str, Any] | None = None,
     photos: dict[str, Tensor] | None = None,
+    targets: list[TargetMasks] | None = None,
 ) -> Path:
     """Write the result folder atomically (a temporary sibling renamed into place).
 
     Per detected view: views/<name>/{change,addition,removal}.png (0/255) and render.png (the
     baseline render [H, W, 3]); `photos`: name -> [H, W, 3] of the registered views, saved as
-    views/<name>/photo.png. Returns the folder."""
+    views/<name>/photo.png; `targets`: masks at extra cameras, saved as targets/<name>/*.png.
+    Returns the folder."""
     out = Path(out)
     with atomic_folder(out) as tmp:
         by_name = {v.name: v for v in detection.views}
@@ -71,11 +76,24 @@ def write_result(
                 entry["regions"] = view.regions
                 entry["changed_fraction"] = float(view.change.float().mean())
             views.append(entry)
+        written = []
+        for target in targets or []:
+            folder = tmp / "targets" / Path(target.name).stem
+            folder.mkdir(parents=True)
+            files = {}
+            for kind, image in (("change", target.change.float()), ("addition", target.addition.float()),
+                                ("removal", target.removal.float()), ("render", target.render)):  # fmt: skip
+                save_image(folder / f"{kind}.png", image)
+                files[kind] = f"targets/{folder.name}/{kind}.png"
+            written.append({"name": target.name, "camera": target.camera.to_dict(), "masks": files,
+                            "regions": target.regions,
+                            "changed_fraction": float(target.change.float().mean())})  # fmt: skip
         doc = {
             "format": RESULT_FORMAT,
             "format_version": RESULT_FORMAT_VERSION,
             "views": views,
             "objects": [o.to_dict() for o in detection.objects],
+            "targets": written,
             "seconds": {k: round(v, 3) for k, v in detection.seconds.items()},
             **(extra or {}),
         }

@@ -22,9 +22,10 @@ from PIL import Image
 from scar3d_core.detect import DetectConfig, detect_changes
 from scar3d_core.detect.detect import DetectionResult
 from scar3d_core.detect.reference import BaselinePhotos
+from scar3d_core.detect.targets import target_masks
 from scar3d_core.eval.detection import batch_scores, object_label_accuracy
 from scar3d_core.eval.update_eval import LPIPS_NOTE, UpdateEvalConfig, evaluate_update
-from scar3d_core.scene.bundle import load_bundle
+from scar3d_core.scene.bundle import Bundle, load_bundle
 from scar3d_core.scene.imageio import load_image
 from scar3d_core.synthetic import generate_scenario, get_suite, load_scene
 
@@ -124,6 +125,8 @@ def evaluate_suite(
                 s["objects_correct"], s["objects_judged"] = object_label_accuracy(
                     owners, labels, gt_add, gt_rem
                 )
+            if row == "full":
+                s["targets"] = _target_scores(bundle, folder, result, replace(cfg, stage=row))
             entry[row] = s
             say(
                 f"{name} {row}: F1 {s['f1']:.3f} IoU {s['iou']:.3f} "
@@ -146,10 +149,37 @@ def evaluate_suite(
         kind = n.split("_", 1)[1]
         cells[kind] = {row: e[row] for row in rows}
     out["cells"] = cells
+    targets = [e["full"]["targets"] for e in scored.values() if e.get("full", {}).get("targets")]
+    if targets:
+        out["target_means"] = _mean(targets)
     with_update = [e["update"] for e in scored.values() if "update" in e]
     if with_update:
         out["update_means"] = _update_means(with_update)
     return out
+
+
+def _target_scores(
+    bundle: Bundle, folder: Path, result: DetectionResult, cfg: DetectConfig
+) -> dict[str, Any]:
+    """Scores of the masks drawn at the scenario's held-out test cameras (`detect/targets.py`):
+    cameras that took no part in detection, against their ground-truth masks."""
+    from scar3d_core.pipeline import cameras_into_bundle_frame
+
+    scene = load_scene(folder)
+    names = scene.splits["test"]
+    if not names:
+        return {}
+    mapped = cameras_into_bundle_frame(bundle, scene.cameras)
+    t0 = time.perf_counter()
+    drawn = target_masks(bundle.model, result, [replace(mapped[n], name=n) for n in names], cfg)
+    seconds = time.perf_counter() - t0
+    truth = [scene.masks(n) for n in names]
+    pred_add, pred_rem = [t.addition.numpy() for t in drawn], [t.removal.numpy() for t in drawn]
+    gt_add, gt_rem = [a.numpy() for a, _ in truth], [r.numpy() for _, r in truth]
+    scores: dict[str, Any] = dict(batch_scores(pred_add, pred_rem, gt_add, gt_rem).to_dict())
+    scores["seconds"] = seconds
+    scores["cameras"] = len(names)
+    return scores
 
 
 def _update_means(entries: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
@@ -200,6 +230,12 @@ def markdown(result: dict[str, Any]) -> str:
             f"{s['f1']:.3f} | {m['label_accuracy']:.2f} | {_objects(m)} | {m['seconds']:.0f} | "
             + (f"{paper[0]:.3f} / {paper[1]:.3f} |" if paper else "- |")
         )
+    if scored and "target_means" in result:
+        t = result["target_means"]
+        lines += ["", "Full method at the held-out test cameras (no photo there; masks drawn from the batch's"
+                  f" change objects, `scar3d detect --targets`): F1 {t['f1']:.3f}, IoU {t['iou']:.3f}, "
+                  f"precision {t['precision']:.3f}, recall {t['recall']:.3f}, labels (pixels) "
+                  f"{t['label_accuracy']:.2f}, {t['seconds']:.1f} s per scenario."]  # fmt: skip
     lines += ["", "Per scenario (change type x object count), F1 / IoU:", "",
               "| scenario | registered | " + " | ".join(ROWS[r] for r in rows) + " |",
               "|---|---|" + "---|" * len(rows)]  # fmt: skip

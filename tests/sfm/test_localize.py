@@ -183,10 +183,27 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     config = tmp_path / "detect.json"
     config.write_text(json.dumps({"residual": {"enabled": False}, "stage": "3d"}))
     other = ["detect", str(bundle.root), str(scene.root / "post" / "images"), "--out", str(tmp_path / "r2")]
-    with_config = CliRunner().invoke(app, other + ["--config", str(config), "--stage", "full"])
+    # Masks at extra cameras: the scene's cameras.json is in its own frame and lists the baseline's
+    # views, so --align-targets maps it; its other entries (the post views' true cameras) are the targets.
+    targets = ["--targets", str(scene.root / "cameras.json"), "--align-targets"]
+    with_config = CliRunner().invoke(app, other + ["--config", str(config), "--stage", "full", *targets])
     assert with_config.exit_code == 0, with_config.output
     summary = with_config.output.splitlines()[-1]
-    assert "residual" not in summary and "pruning" in summary, with_config.output
+    assert "residual" not in summary and "pruning" in summary and "targets" in summary, with_config.output
+    r2 = json.loads((tmp_path / "r2" / "result.json").read_text())
+    assert sorted(t["name"] for t in r2["targets"]) == sorted(scene.splits["post"])
+    for target in r2["targets"]:
+        assert set(target["masks"]) == {"change", "addition", "removal", "render"}
+        change = np.array(Image.open(tmp_path / "r2" / target["masks"]["change"])) > 0
+        assert change.shape == (240, 320) and abs(change.mean() - target["changed_fraction"]) < 1e-9
+        assert {r["object"] for r in target["regions"]} <= {o["id"] for o in r2["objects"]}
+    # The batch views see the removal (the fixture's docstring); so do the targets at their true cameras.
+    removed = {o["id"] for o in r2["objects"] if o["label"] == "removal"}
+    assert removed and any(r["object"] in removed for t in r2["targets"] for r in t["regions"]), r2["targets"]
+    flat = tmp_path / "flat.json"
+    flat.write_text("[]")
+    empty = CliRunner().invoke(app, other[:-1] + [str(tmp_path / "r3"), "--targets", str(flat)])
+    assert empty.exit_code == 2 and "no target cameras" in empty.output and not (tmp_path / "r3").exists()
 
     # The update writes version n + 1; the baseline Gaussians that are not removed are copied as they are.
     v2 = tmp_path / "v2"
