@@ -1987,7 +1987,9 @@ paths:
       - jobs
       summary: Job Result
       description: 'Per view: registration status, pose, mask URLs, labelled regions;
-        change objects; the new version.'
+        change objects; the masks at the
+
+        batch''s extra target cameras; the new version.'
       operationId: job_result_v1_jobs__job_id__result_get
       parameters:
       - name: job_id
@@ -2183,6 +2185,105 @@ paths:
           - addition
           - removal
           - photo
+          - render
+          type: string
+          title: Kind
+      - name: job_id
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Job Id
+      responses:
+        '200':
+          description: Successful Response
+          content:
+            image/png: {}
+        '400':
+          description: Bad request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '401':
+          description: No or invalid API key
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '403':
+          description: The key may not do this
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '404':
+          description: Not found
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '409':
+          description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '413':
+          description: Too large
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '415':
+          description: Unsupported media type
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '422':
+          description: Invalid request
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '500':
+          description: Internal error
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '503':
+          description: Unavailable
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+  /v1/jobs/{job_id}/targets/{name}/{kind}.png:
+    get:
+      tags:
+      - jobs
+      summary: Target Image
+      description: 'The change, addition or removal mask (PNG 0/255) at one of the
+        batch''s extra target cameras, or
+
+        the baseline rendered there.'
+      operationId: target_image_v1_jobs__job_id__targets__name___kind__png_get
+      parameters:
+      - name: name
+        in: path
+        required: true
+        schema:
+          type: string
+          title: Name
+      - name: kind
+        in: path
+        required: true
+        schema:
+          enum:
+          - change
+          - addition
+          - removal
           - render
           type: string
           title: Kind
@@ -2793,6 +2894,15 @@ components:
           - type: 'null'
           title: Priors
           description: cameras.json with pose priors, by file name.
+        targets:
+          anyOf:
+          - type: string
+            format: binary
+            contentMediaType: application/octet-stream
+          - type: 'null'
+          title: Targets
+          description: cameras.json of extra cameras (no photo) in the site's frame;
+            the change masks at each are drawn too (the result's `targets`).
         webhook_url:
           anyOf:
           - type: string

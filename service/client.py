@@ -111,10 +111,12 @@ class Client:
 
     def upload_batch(self, site: str, images: Iterable[str | Path], intrinsics: dict[str, Any] | None = None,
                      priors: dict[str, Any] | None = None, idempotency_key: str | None = None,
-                     webhook_url: str | None = None) -> dict[str, Any]:  # fmt: skip
-        """Post-change photos (+ cameras.json-style intrinsics and pose priors) → the batch job."""
+                     webhook_url: str | None = None,
+                     targets: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+        """Post-change photos (+ cameras.json-style intrinsics and pose priors, and extra target
+        cameras to draw the change masks at) → the batch job."""
         files: list[tuple[str, Any]] = [("images", p) for p in images]
-        for field, value in (("intrinsics", intrinsics), ("priors", priors)):
+        for field, value in (("intrinsics", intrinsics), ("priors", priors), ("targets", targets)):
             if value is not None:
                 files.append((field, (f"{field}.json", json.dumps(value).encode(), "application/json")))
         return self._upload(f"/v1/sites/{site}/batches", files, idempotency_key, webhook_url)
@@ -161,14 +163,18 @@ class Client:
         return self._json("GET", f"/v1/jobs/{job_id}/result")
 
     def download_masks(self, job_id: str, out: str | Path) -> list[Path]:
-        """Every view's masks (and photo) into out/<view>/<kind>.png."""
+        """Every view's masks (and photo, render) into out/<view>/<kind>.png; those of the extra
+        target cameras into out/targets/<name>/<kind>.png."""
         written = []
-        for view in self.result(job_id)["views"]:
-            for kind, url in view.get("masks", {}).items():
-                target = Path(out) / Path(url).parent.name / f"{kind}.png"
-                target.parent.mkdir(parents=True, exist_ok=True)
-                target.write_bytes(self._request("GET", url).content)
-                written.append(target)
+        result = self.result(job_id)
+        parts = ((Path(out), result["views"]), (Path(out) / "targets", result.get("targets", [])))
+        for folder, entries in parts:
+            for entry in entries:
+                for kind, url in entry.get("masks", {}).items():
+                    path = folder / Path(url).parent.name / f"{kind}.png"
+                    path.parent.mkdir(parents=True, exist_ok=True)
+                    path.write_bytes(self._request("GET", url).content)
+                    written.append(path)
         return written
 
     # Versions

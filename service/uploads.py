@@ -65,8 +65,14 @@ async def read_json(upload: UploadFile | None, field: str) -> Any:
         raise ApiError(422, "invalid-json", f"field {field!r}: not valid JSON ({exc})", file=field) from exc
 
 
-def check_camera_entries(raw: Any, field: str, names: set[str]) -> None:
-    """A cameras.json (list or {name: entry}) whose entries parse as cameras; names are file stems."""
+TARGET_NAME = re.compile(r"^[A-Za-z0-9._-]{1,200}$")
+
+
+def check_camera_entries(raw: Any, field: str, names: set[str] | None, limit: int | None = None) -> None:
+    """A cameras.json (list or {name: entry}) whose entries parse as cameras.
+
+    `names`: the file stems the entries must name (the uploaded images); None for cameras of their
+    own (extra targets), whose names must then be distinct, file-safe stems. `limit`: most entries."""
     from scar3d_core.errors import Scar3dError
     from scar3d_core.scene.camera import Camera
 
@@ -76,13 +82,21 @@ def check_camera_entries(raw: Any, field: str, names: set[str]) -> None:
         raise ApiError(422, "invalid-cameras", f"field {field!r}: expected a list or an object of cameras")
     entries = raw.items() if isinstance(raw, dict) else ((e.get("name", "") if isinstance(e, dict) else "", e)
                                                          for e in raw)  # fmt: skip
+    if limit is not None and len(raw) > limit:
+        raise ApiError(422, "invalid-cameras", f"field {field!r}: {len(raw)} cameras; at most {limit}")
+    stems: set[str] = set()
     for name, entry in entries:
         if not isinstance(entry, dict):
             raise ApiError(422, "invalid-cameras", f"field {field!r}: camera {name!r} is not an object")
-        if Path(str(name)).stem not in names:
+        stem = Path(str(name)).stem
+        if names is not None and stem not in names:
             raise ApiError(
                 422, "invalid-cameras", f"field {field!r}: camera {name!r} names no uploaded image"
             )
+        if names is None and (not TARGET_NAME.match(str(name)) or stem in stems or stem in (".", "..", "")):
+            raise ApiError(422, "invalid-cameras", f"field {field!r}: camera name {name!r} is empty, "
+                           "repeated or not made of letters, digits, '.', '_' and '-'")  # fmt: skip
+        stems.add(stem)
         try:
             camera = Camera.from_dict(entry, str(name))
         except (Scar3dError, ValueError, TypeError, RuntimeError, OverflowError) as exc:

@@ -332,6 +332,18 @@ def _camera_options(options: dict[str, Any], by_client: dict[str, Path]) -> tupl
     return intrinsics, None if priors is None else {k: c.cam_from_world for k, c in priors.items()}
 
 
+def _target_cameras(options: dict[str, Any]) -> list[Any] | None:
+    """The batch's extra target cameras (Camera; checked on upload), named by their stems."""
+    from scar3d_core.scene.camera import Camera
+
+    raw = options.get("targets")
+    if raw is None:
+        return None
+    entries = raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e)
+                                                         for i, e in enumerate(raw))  # fmt: skip
+    return [Camera.from_dict(entry, Path(str(name)).stem) for name, entry in entries]
+
+
 def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim, work: Path,
                reporter: _Reporter) -> None:  # fmt: skip
     from scar3d_core.detect.result import read_result
@@ -350,6 +362,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
     bundle_dir = bundle_folder(storage, base.location, work / "base")
     by_client = _fetch_images(storage, batch, work / "photos")
     intrinsics, priors = _camera_options(batch.options, by_client)
+    targets = _target_cameras(batch.options)
     cfg = settings.pipeline
     # A feature index built for a base without one (an import): once, kept for this job's fold, its
     # retries and any other job on the same version.
@@ -372,6 +385,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
                 progress=lambda s, f: reporter(s, 0.05 + 0.55 * f),
                 recording=cfg.recording,
                 recording_id=claim.public_id,
+                targets=targets,
             )
         except Scar3dError as exc:
             kind = "registration-failed" if "could be registered" in str(exc) else "pipeline-error"

@@ -171,6 +171,10 @@ def test_bad_uploads_are_refused_and_nothing_is_stored(server: Server, imported:
     _problem(writer.post("/v1/sites/lab/batches", files=[*good, bad_json]), 422, "invalid-json")
     unknown = ("priors", ("cams.json", json.dumps({"other.png": {"width": 1}}).encode(), "application/json"))
     _problem(writer.post("/v1/sites/lab/batches", files=[*good, unknown]), 422, "invalid-cameras")
+    camera = {"width": 320, "height": 240, "fx": 200.0, "fy": 200.0, "cx": 160.0, "cy": 120.0}
+    for bad_targets in ({"../x": camera}, [camera, camera], {"a": {"width": 320}}):
+        field = ("targets", ("t.json", json.dumps(bad_targets).encode(), "application/json"))
+        _problem(writer.post("/v1/sites/lab/batches", files=[*good, field]), 422, "invalid-cameras")
 
     def stream():  # type: ignore[no-untyped-def]  # a well-formed multipart body, streamed without a length
         yield b'--x\r\nContent-Disposition: form-data; name="images"; filename="big.png"\r\n'
@@ -261,7 +265,12 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
     hook = HTTPServer(("127.0.0.1", 0), _Hook)
     threading.Thread(target=hook.serve_forever, daemon=True).start()
     _Hook.calls = []
-    files = _files(synthetic_site.post_images)
+    # Two extra target cameras: baseline photos' cameras, in the site's frame (the imported bundle's).
+    bundle_cams = json.loads((synthetic_site.bundle.root / "cameras.json").read_text())  # type: ignore[attr-defined]
+    entries = bundle_cams if isinstance(bundle_cams, list) else list(bundle_cams.values())
+    targets = {"dash-a": entries[0], "dash-b": entries[5]}
+    files = [*_files(synthetic_site.post_images),
+             ("targets", ("t.json", json.dumps(targets).encode(), "application/json"))]  # fmt: skip
     webhook = {"webhook_url": f"http://127.0.0.1:{hook.server_port}/done"}
     first = writer.post(
         "/v1/sites/lab/batches", files=files, data=webhook, headers={"Idempotency-Key": "walk-1"}
@@ -296,8 +305,15 @@ def test_a_batch_job_end_to_end(server: Server, imported: dict[str, object], syn
         assert result["objects"], "the removed object was not found"
         for obj in result["objects"]:
             assert obj["label"] in ("addition", "removal") and len(obj["box_min"]) == 3
+        assert [t["name"] for t in result["targets"]] == ["dash-a", "dash-b"]
+        for target in result["targets"]:
+            assert set(target["masks"]) == {"change", "addition", "removal", "render"}
+            assert target["camera"]["width"] == 320 and 0.0 <= target["changed_fraction"] < 1.0
         written = client.download_masks(job_id, tmp_path / "masks")
-        assert len(written) == 20  # 4 views x (3 masks, photo, baseline render)
+        assert len(written) == 20 + 8  # 4 views x (3 masks, photo, baseline render); 2 targets x 4
+        assert (tmp_path / "masks" / "targets" / "dash-b" / "removal.png").is_file()
+        _problem(writer.get(f"/v1/jobs/{job_id}/targets/dash-c/change.png"), 404, "target-not-found")
+        _problem(writer.get(f"/v1/jobs/{job_id}/targets/dash-a/photo.png"), 422, "validation-error")
         for path in written:
             if path.stem not in ("photo", "render"):
                 mask = np.array(Image.open(path))

@@ -195,6 +195,13 @@ async def upload_batch(
     priors: Annotated[
         UploadFile | None, File(description="cameras.json with pose priors, by file name.")
     ] = None,
+    targets: Annotated[
+        UploadFile | None,
+        File(
+            description="cameras.json of extra cameras (no photo) in the site's frame; the change masks "
+            "at each are drawn too (the result's `targets`)."
+        ),  # fmt: skip
+    ] = None,
     idempotency_key: IdempotencyHeader = None,
     webhook_url: WebhookField = None,
 ) -> JobPublic:
@@ -214,6 +221,10 @@ async def upload_batch(
         check_camera_entries(raw, field, stems)
         if raw is not None:
             options[field] = raw
+    raw_targets = await read_json(targets, "targets")
+    check_camera_entries(raw_targets, "targets", None, settings.max_batch_images)
+    if raw_targets is not None:
+        options["targets"] = raw_targets
     job, created = store_batch(db, state.storage, site, "post", "batch", checked, options, idempotency_key,
                                webhook_url)  # fmt: skip
     if created:

@@ -27,6 +27,7 @@ router = APIRouter(tags=["jobs"])
 
 VIEW_NAME = re.compile(r"^[A-Za-z0-9._-]{1,200}$")
 MaskKind = Literal["change", "addition", "removal", "photo", "render"]
+TargetKind = Literal["change", "addition", "removal", "render"]
 
 
 def _polling_headers(state: StateDep, job: Job, response: Response) -> None:
@@ -121,7 +122,8 @@ def _result_doc(state: StateDep, job: Job) -> dict[str, Any]:
 
 @router.get("/jobs/{job_id}/result")
 def job_result(job: ReadJob, db: SessionDep, state: StateDep) -> dict[str, Any]:
-    """Per view: registration status, pose, mask URLs, labelled regions; change objects; the new version."""
+    """Per view: registration status, pose, mask URLs, labelled regions; change objects; the masks at the
+    batch's extra target cameras; the new version."""
     doc = _result_doc(state, job)
     base = f"/v1/jobs/{job.public_id}"
     views = []
@@ -132,6 +134,13 @@ def job_result(job: ReadJob, db: SessionDep, state: StateDep) -> dict[str, Any]:
             kind: f"{base}/views/{Path(rel).parent.name}/{kind}.png" for kind, rel in masks.items()
         }
         views.append(view)
+    targets = []
+    for entry in doc.get("targets", []):
+        target = {k: v for k, v in entry.items() if k != "masks"}
+        target["masks"] = {
+            kind: f"{base}/targets/{Path(rel).parent.name}/{kind}.png" for kind, rel in entry["masks"].items()
+        }
+        targets.append(target)
     site = crud.site_by_id(db, job.site_id)
     name = site.name if site else ""
     new_version = job.result_version
@@ -143,6 +152,7 @@ def job_result(job: ReadJob, db: SessionDep, state: StateDep) -> dict[str, Any]:
         "version": None if new_version is None else f"/v1/sites/{name}/versions/{new_version}",
         "views": views,
         "objects": doc.get("objects", []),
+        "targets": targets,
         "seconds": doc.get("seconds", {}),
     }
 
@@ -185,4 +195,17 @@ def view_image(job: ReadJob, state: StateDep, name: str, kind: MaskKind) -> Resp
     if not VIEW_NAME.match(name) or name in (".", "..") or not state.storage.exists(key):
         raise ApiError(404, "view-not-found", f"job {job.public_id} has no {kind} image for view {name!r}; "
                        "GET .../result lists the views")  # fmt: skip
+    return stored_file(state.storage, key, "image/png")
+
+
+@router.get("/jobs/{job_id}/targets/{name}/{kind}.png", response_class=Response,
+            responses={200: {"content": {"image/png": {}}}})  # fmt: skip
+def target_image(job: ReadJob, state: StateDep, name: str, kind: TargetKind) -> Response:
+    """The change, addition or removal mask (PNG 0/255) at one of the batch's extra target cameras, or
+    the baseline rendered there."""
+    location = _require_result(job)
+    key = f"{location}/targets/{name}/{kind}.png"
+    if not VIEW_NAME.match(name) or name in (".", "..") or not state.storage.exists(key):
+        raise ApiError(404, "target-not-found", f"job {job.public_id} has no {kind} image for target "
+                       f"{name!r}; GET .../result lists the targets")  # fmt: skip
     return stored_file(state.storage, key, "image/png")
