@@ -85,3 +85,24 @@ def test_a_control_suite_prints_only_the_control_table() -> None:
     text = markdown(result)
     assert text.startswith("Control batches") and "| room1_none | 8/8 | 0.00% / 0 |" in text
     assert "| method |" not in text
+
+
+def test_stage_seconds_are_averaged_per_row_and_tabled() -> None:
+    from scar3d_core.eval.suite import _stage_means
+
+    entries = [
+        {"register_seconds": 10.0, "full": {"stages": {"render_encode": 1.0, "voting": 2.0}}},
+        {"register_seconds": 20.0, "full": {"stages": {"render_encode": 3.0, "residual": 4.0}}},
+    ]
+    means = _stage_means(entries, ["full"])
+    assert means["full"] == {"render_encode": 2.0, "voting": 1.0, "residual": 2.0}  # a missing stage took 0 s
+    assert means["registration"] == {"register": 15.0}
+    control = {"false_positive_rate": 0.0, "views": 0, "objects": [], **_scores(0.0)}
+    result = {"rows": ["full"], "scenarios": {"room1_none": {"registered": 8, "photos": 8, "full": control}},
+              "stage_means": means}  # fmt: skip
+    text = markdown(result)
+    assert "registration, shared by the rows: 15.0 s" in text
+    assert (
+        "| method | render_encode | voting | residual |" in text
+        and "| SCaR-3D (ours) | 2.00 | 1.00 | 2.00 |" in text
+    )

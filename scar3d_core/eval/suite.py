@@ -149,6 +149,7 @@ def evaluate_suite(
         kind = n.split("_", 1)[1]
         cells[kind] = {row: e[row] for row in rows}
     out["cells"] = cells
+    out["stage_means"] = _stage_means(list(out["scenarios"].values()), list(rows))
     targets = [e["full"]["targets"] for e in scored.values() if e.get("full", {}).get("targets")]
     if targets:
         out["target_means"] = _mean(targets)
@@ -156,6 +157,35 @@ def evaluate_suite(
     if with_update:
         out["update_means"] = _update_means(with_update)
     return out
+
+
+def _stage_means(entries: list[dict[str, Any]], rows: list[str]) -> dict[str, dict[str, float]]:
+    """Per row, the mean seconds of each detection stage over all batches (controls included), and
+    of registration (shared by the rows)."""
+    out: dict[str, dict[str, float]] = {}
+    for row in rows:
+        stages = [e[row].get("stages", {}) for e in entries if row in e]
+        names = list(dict.fromkeys(k for st in stages for k in st))
+        out[row] = {k: float(np.mean([st.get(k, 0.0) for st in stages])) for k in names}
+    out["registration"] = {
+        "register": float(np.mean([e["register_seconds"] for e in entries])) if entries else 0.0
+    }
+    return out
+
+
+def _stage_table(result: dict[str, Any]) -> list[str]:
+    """The markdown table of `_stage_means`."""
+    means = result.get("stage_means")
+    if not means:
+        return []
+    rows = [r for r in result["rows"] if r in means]
+    names = list(dict.fromkeys(k for r in rows for k in means[r]))
+    lines = ["", "Seconds per batch by stage, mean over the batches (registration, shared by the rows: "
+             f"{means['registration']['register']:.1f} s):", "",
+             "| method | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {ROWS[r]} | " + " | ".join(f"{means[r].get(k, 0.0):.2f}" for k in names) + " |")
+    return lines
 
 
 def _target_scores(
@@ -253,6 +283,7 @@ def markdown(result: dict[str, Any]) -> str:
         for name, e in control.items():
             cells = " | ".join(_control_cell(e[r]) for r in rows)
             lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
+    lines += _stage_table(result)
     if "update_means" in result:
         lines += ["", *update_markdown(result)]
     return "\n".join(lines) + "\n"
