@@ -36,6 +36,7 @@ from scar3d_core.scene.ply import read_ply
 from scar3d_core.sfm.align import centre_displacement_px, relative_rotation_deg, umeyama
 from scar3d_core.sfm.features import FeatureConfig
 from scar3d_core.sfm.fold import (
+    Features,
     FoldConfig,
     FoldView,
     apply_folds,
@@ -356,7 +357,8 @@ def detect_batch(
         detection.seconds["targets"] = time.perf_counter() - t0
     photo_of = {cam.name: photo for cam, photo in views}
     path = write_result(out, regs, detection, {"bundle": str(bundle_dir), "base_version": bundle.version},
-                        photos=photo_of, targets=target_views)  # fmt: skip
+                        photos=photo_of, targets=target_views,
+                        features=(localize_config or LocalizeConfig()).index.features)  # fmt: skip
     rec = recording or RecordingConfig()
     if rec.enabled:
         report("detect: writing the rerun recording", 1.0)
@@ -416,9 +418,10 @@ def update_bundle(
         cameras, added = list(bundle.cameras), dict[str, Path]()
         if fold_cfg.enabled:
             report("folding the views into the registration model", 0.9)
+            index_cfg = index or FeatureIndexConfig()
             folded, added, record["fold"] = _fold_views(bundle, views, result.doc.get("objects", []), version,
-                                                        fold_cfg, index or FeatureIndexConfig(),
-                                                        Path(tmp), index_cache)  # fmt: skip
+                                                        fold_cfg, index_cfg, Path(tmp), index_cache,
+                                                        result.features(index_cfg.features))  # fmt: skip
             cameras += folded
         new = write_bundle(out, update.model, cameras, bundle.sfm_dir, bundle.root / "images",
                            site=str(bundle.manifest.get("site", "site")), version=version,
@@ -433,8 +436,12 @@ FoldOutput = tuple[list[Camera], dict[str, Path], dict[str, Any]]
 
 def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str, Any]], version: int,
                 cfg: FoldConfig, index_cfg: FeatureIndexConfig, tmp: Path,
-                index_cache: str | Path | None) -> FoldOutput:  # fmt: skip
-    """The batch's views as bundle cameras, the files they add (photos, the fold) and a record."""
+                index_cache: str | Path | None,
+                features: dict[str, Features] | None = None) -> FoldOutput:  # fmt: skip
+    """The batch's views as bundle cameras, the files they add (photos, the fold) and a record.
+
+    `features`: photo name -> the SIFT features registration extracted from it (the change
+    result's), used for the photos kept at their size instead of extracting them again."""
     fold_views = []
     width = max(c.width for c in bundle.cameras)
     taken = {c.name for c in bundle.cameras}
@@ -444,10 +451,11 @@ def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str,
             name, k = f"v{version}_{Path(v.camera.name).stem}_{k}.png", k + 1
         taken.add(name)
         camera, photo = replace(v.camera, name=name), v.photo
+        extracted = (features or {}).get(v.camera.name)
         if camera.width > width:
             camera = camera.scaled(width, max(1, round(camera.height * width / camera.width)))
-            photo = resize(photo, camera.width, camera.height)
-        fold_views.append(FoldView(name, camera, photo))
+            photo, extracted = resize(photo, camera.width, camera.height), None
+        fold_views.append(FoldView(name, camera, photo, extracted))
     base_index = load_or_build_index(bundle.root, bundle.manifest, index_cfg, index_cache)
     index = apply_folds(base_index, load_folds(bundle.sfm_dir), index_cfg.max_folded_views)
     fold = fold_batch(
@@ -464,8 +472,10 @@ def _fold_views(bundle: Bundle, views: list[UpdateView], objects: list[dict[str,
     added[f"sfm/{FOLDS_DIR}/{fold_file_name(version)}"] = tmp / fold_file_name(version)
     observations = sum(len(r) for r in fold.point_rows)
     known = sum(int((r < len(index.points)).sum()) for r in fold.point_rows)
+    reused = sum(v.features is not None for v in fold_views)
     record = {"views": len(fold_views), "observations": observations, "tied_to_known_points": known,
-              "new_points": len(fold.new_points), "dropped_points": len(fold.dropped_rows)}  # fmt: skip
+              "new_points": len(fold.new_points), "dropped_points": len(fold.dropped_rows),
+              "features_reused": reused}  # fmt: skip
     return [v.camera for v in fold_views], added, record
 
 

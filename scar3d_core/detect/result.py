@@ -6,14 +6,16 @@ was compared with), and `gaussians.npz` holds, per removal object, the indices i
 `scene.ply` of the Gaussians to delete (`object_<id>`): what `scar3d update` needs, so a result
 folder is enough to update the scene. Masks at extra target cameras (`detect/targets.py`, `scar3d
 detect --targets`) go to targets/<name>/{change,addition,removal,render}.png and result.json's
-`targets` list (name, camera, mask files, regions, changed fraction).
+`targets` list (name, camera, mask files, regions, changed fraction). `features.npz` holds the SIFT
+features registration extracted from each registered photo at its own size, with the settings
+used: the scene update's fold reuses them instead of extracting them again (1.6 s a photo here).
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,11 +30,13 @@ from scar3d_core.errors import Scar3dError
 from scar3d_core.scene.bundle import atomic_folder
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image, save_image
+from scar3d_core.sfm.features import FeatureConfig, dequantise, quantise
 from scar3d_core.sfm.localize import Registration
 
 RESULT_FORMAT = "scar3d-change-result"
 RESULT_FORMAT_VERSION = 1
 GAUSSIANS_FILE = "gaussians.npz"
+FEATURES_FILE = "features.npz"
 
 
 def write_result(
@@ -42,12 +46,14 @@ def write_result(
     extra: dict[str, Any] | None = None,
     photos: dict[str, Tensor] | None = None,
     targets: list[TargetMasks] | None = None,
+    features: FeatureConfig | None = None,
 ) -> Path:
     """Write the result folder atomically (a temporary sibling renamed into place).
 
     Per detected view: views/<name>/{change,addition,removal}.png (0/255) and render.png (the
     baseline render [H, W, 3]); `photos`: name -> [H, W, 3] of the registered views, saved as
-    views/<name>/photo.png; `targets`: masks at extra cameras, saved as targets/<name>/*.png.
+    views/<name>/photo.png; `targets`: masks at extra cameras, saved as targets/<name>/*.png;
+    `features`: the SIFT settings registration used, to store the registered photos' features.
     Returns the folder."""
     out = Path(out)
     with atomic_folder(out) as tmp:
@@ -100,7 +106,34 @@ def write_result(
         (tmp / "result.json").write_text(json.dumps(doc, indent=1))
         arrays: dict[str, Any] = {f"object_{o.id}": ids.numpy() for o, ids in removal_gaussians(detection)}
         np.savez_compressed(tmp / GAUSSIANS_FILE, **arrays)
+        if features is not None:
+            _write_features(tmp / FEATURES_FILE, registrations, features)
     return out
+
+
+def _feature_settings(config: FeatureConfig) -> dict[str, Any]:
+    """The settings that change what SIFT finds (not the thread count)."""
+    return {k: v for k, v in asdict(config).items() if k != "num_threads"}
+
+
+def _write_features(path: Path, registrations: list[Registration], config: FeatureConfig) -> None:
+    """The registered photos' features: arrays f<k>_xy, f<k>_scale, f<k>_desc (uint8, COLMAP's
+    quantisation) and a `meta` JSON of the settings and the view names. A view whose descriptors
+    would not come back bit for bit from uint8 is left out (the fold then extracts it again)."""
+    arrays: dict[str, Any] = {}
+    names: list[str] = []
+    for reg in registrations:
+        if not reg.registered or reg.features is None:
+            continue
+        xy, scale, desc = reg.features
+        packed = quantise(desc)
+        if not np.array_equal(dequantise(packed), desc):
+            continue
+        k = len(names)
+        arrays |= {f"f{k}_xy": xy, f"f{k}_scale": scale, f"f{k}_desc": packed}
+        names.append(reg.name)
+    meta = {"settings": _feature_settings(config), "views": names}
+    np.savez_compressed(path, meta=np.array(json.dumps(meta)), **arrays)
 
 
 def removal_gaussians(detection: DetectionResult) -> list[tuple[ChangeObject, Tensor]]:
@@ -121,6 +154,19 @@ class ChangeResult:
     def base_version(self) -> int | None:
         value = self.doc.get("base_version")
         return None if value is None else int(value)
+
+    def features(self, config: FeatureConfig) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """name -> (xy [M, 2], scale [M], descriptors [M, 128] float32) of the registered photos, when
+        registration extracted them with `config`'s settings; {} otherwise or when none are stored."""
+        path = self.root / FEATURES_FILE
+        if not path.is_file():
+            return {}
+        with np.load(path) as arrays:
+            meta = json.loads(str(arrays["meta"]))
+            if meta.get("settings") != _feature_settings(config):
+                return {}
+            return {name: (arrays[f"f{k}_xy"], arrays[f"f{k}_scale"], dequantise(arrays[f"f{k}_desc"]))
+                    for k, name in enumerate(meta["views"])}  # fmt: skip
 
     def views(self) -> list[tuple[Camera, Tensor, Tensor, Tensor]]:
         """(camera, photo [H, W, 3], addition [H, W] bool, removal [H, W] bool) per registered view."""

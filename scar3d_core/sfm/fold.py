@@ -67,6 +67,10 @@ class FoldConfig:
     """Descriptor matching between the new views and against the index."""
 
 
+Features = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""SIFT of one photo: xy [M, 2] float64, scale [M] float32, descriptors [M, 128] float32 (unit)."""
+
+
 @dataclass
 class FoldView:
     """One registered photo of the batch."""
@@ -74,6 +78,7 @@ class FoldView:
     name: str  # the name it is stored under in the bundle (images/<name>)
     camera: Camera  # its registered camera at the photo's size
     photo: Tensor  # [H, W, 3] in [0, 1]
+    features: Features | None = None  # SIFT of `photo` with the index's settings, if already extracted
 
 
 @dataclass
@@ -228,8 +233,10 @@ def fold_batch(
     dropped = np.nonzero(points_in_boxes(index.points, removals, cfg.box_margin))[0].astype(np.int64)
     alive = np.ones(len(index.points), bool)
     alive[dropped] = False
-    extractor = SiftExtractor(features or FeatureConfig())
-    feats = [extractor.extract(v.photo) for v in views]
+    missing = [v for v in views if v.features is None]
+    extractor = SiftExtractor(features or FeatureConfig()) if missing else None
+    feats = [v.features if v.features is not None else extractor.extract(v.photo)  # type: ignore[union-attr]
+             for v in views]  # fmt: skip
     extent = camera_extent(index.cameras)
     tied = [
         _tie_to_index(index, alive, extent, v.camera, xy, desc, cfg)
@@ -293,7 +300,6 @@ def triangulate_pairs(cam_a: Camera, cam_b: Camera, xy_a: np.ndarray, xy_b: np.n
     return hom[:, :3] / np.where(np.abs(hom[:, 3:]) > 1e-12, hom[:, 3:], 1e-12)
 
 
-Features = tuple[np.ndarray, np.ndarray, np.ndarray]
 """SIFT of a view: keypoints [M, 2], scales [M], descriptors [M, 128]."""
 
 

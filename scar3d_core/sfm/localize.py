@@ -103,6 +103,9 @@ class Registration:
     refinement: RefineResult | None = None
     prior_deviation: dict[str, float] | None = None  # rotation_deg, distance from the pose prior
     seconds: float = 0.0
+    # SIFT of the photo at its own size (xy [M, 2], scale [M], descriptors [M, 128]); None when it was
+    # extracted from a smaller copy. Not serialised: the change result stores it (`features.npz`).
+    features: tuple[np.ndarray, np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def registered(self) -> bool:
@@ -243,6 +246,7 @@ def _register(
     xy, kp_scale, desc = ctx.extractor.extract(work)
     xy = xy / scale
     reg.num_features = len(xy)
+    reg.features = (xy, kp_scale, desc) if scale == 1 else None
     if len(xy) < cfg.min_features:
         raise _Failed(
             f"only {len(xy)} SIFT features (< {cfg.min_features}): the photo is blank, dark or out of "

@@ -115,6 +115,15 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
     lo, hi = np.quantile(index.points, [0.45, 0.55], axis=0)  # a box around the middle of the scene
     box = {"label": "removal", "box_min": lo.tolist(), "box_max": hi.tolist()}
     fold = fold_batch(index, views, 2, [box])
+    # Registration's features of the same photos (as the change result stores them) give the same
+    # fold, bit for bit, without extracting them again.
+    assert all(r.features is not None for r in regs)
+    reused = fold_batch(index, [replace(v, features=r.features) for v, r in zip(views, regs, strict=True)],
+                        2, [box])  # fmt: skip
+    assert np.array_equal(reused.new_points, fold.new_points) and len(fold.new_points)
+    for a, b, rows_a, rows_b in zip(fold.descriptors, reused.descriptors, fold.point_rows, reused.point_rows,
+                                    strict=True):  # fmt: skip
+        assert np.array_equal(a, b) and np.array_equal(rows_a, rows_b)
     # Points in the removed box are dropped; new points reproject onto their keypoints in every view.
     assert len(fold.dropped_rows) and points_in_boxes(index.points[fold.dropped_rows], np.array(
         [[box["box_min"], box["box_max"]]]), 0.1).all()  # fmt: skip

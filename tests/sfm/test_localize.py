@@ -12,6 +12,7 @@ from PIL import Image
 from typer.testing import CliRunner
 
 from scar3d_core.cli import app
+from scar3d_core.detect.result import read_result
 from scar3d_core.pipeline import (
     cameras_into_bundle_frame,
     registration_errors,
@@ -20,6 +21,7 @@ from scar3d_core.render import rasterize
 from scar3d_core.scene.bundle import FEATURE_INDEX, load_bundle
 from scar3d_core.scene.imageio import load_image, save_image
 from scar3d_core.scene.random_scene import surface_scene
+from scar3d_core.sfm.features import FeatureConfig
 from scar3d_core.sfm.index import FeatureIndex, load_or_build_index
 from scar3d_core.sfm.localize import LocalizeConfig, localize
 from scar3d_core.sfm.refine import se3_exp
@@ -214,6 +216,11 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     new = load_bundle(v2)
     assert new.version == bundle.version + 1 and new.manifest["parent"] == bundle.version
     assert len(new.manifest["update"]["views"]) == 4 and (v2 / "sfm" / "points3D.bin").is_file()
+    # The fold used the features registration extracted (the result's features.npz), not a second pass.
+    assert new.manifest["update"]["fold"]["features_reused"] == 4, new.manifest["update"]["fold"]
+    stored = read_result(out)
+    assert set(stored.features(FeatureConfig())) == {v["name"] for v in doc["views"]}
+    assert stored.features(FeatureConfig(peak_threshold=0.01)) == {}  # other settings: extract again
     # Re-baselining: the batch's views joined the bundle (photos, cameras, the registration model).
     fold = new.manifest["update"]["fold"]
     assert fold["views"] == 4 and fold["tied_to_known_points"] > 100 and fold["new_points"] > 0, fold
