@@ -167,6 +167,8 @@ def reconstruct(
     report = progress or (lambda stage, fraction: None)
     history: list[dict[str, Any]] = []
     best: SfmResult | None = None
+    features_db = work / "features.db"
+    features_db.unlink(missing_ok=True)
     for index, attempt in enumerate(cfg.attempts):
         base = index / len(cfg.attempts)
         span = 1.0 / len(cfg.attempts)
@@ -174,26 +176,12 @@ def reconstruct(
         shutil.rmtree(folder, ignore_errors=True)
         folder.mkdir(parents=True)
         db = folder / "database.db"
-        reader = pycolmap.ImageReaderOptions()
-        reader.camera_model = cfg.camera_model
-        params = camera_params
-        if params is None and cfg.default_fov_deg is not None:
-            import math
-
-            f = width / (2.0 * math.tan(math.radians(cfg.default_fov_deg) / 2.0))
-            params = (f, f, width / 2.0, height / 2.0)
-        if params is not None:
-            reader.camera_params = ",".join(repr(float(v)) for v in params)
-        extraction = pycolmap.FeatureExtractionOptions()
-        extraction.num_threads = cfg.num_threads
-        extraction.sift.max_num_features = cfg.max_num_features
-        extraction.sift.domain_size_pooling = cfg.domain_size_pooling
-        extraction.sift.peak_threshold = cfg.peak_threshold
-        extraction.sift.estimate_affine_shape = cfg.estimate_affine_shape
-        mode = pycolmap.CameraMode.SINGLE if cfg.shared_camera else pycolmap.CameraMode.PER_IMAGE
-        report(f"{attempt.name}: features", base)
-        pycolmap.extract_features(db, images_dir, names, camera_mode=mode, reader_options=reader,
-                                  extraction_options=extraction, device=pycolmap.Device.cpu)  # fmt: skip
+        if features_db.is_file():  # the attempts differ in matching and mapping only: extract once
+            shutil.copyfile(features_db, db)
+        else:
+            report(f"{attempt.name}: features", base)
+            _extract(db, images_dir, names, width, height, cfg, camera_params)
+            shutil.copyfile(db, features_db)
         matching = pycolmap.FeatureMatchingOptions()
         matching.num_threads = cfg.num_threads
         matching.guided_matching = attempt.guided_matching
@@ -245,6 +233,37 @@ def reconstruct(
     best.seconds = time.perf_counter() - start
     report("done", 1.0)
     return best
+
+
+def _extract(
+    db: Path,
+    images_dir: Path,
+    names: list[str],
+    width: int,
+    height: int,
+    cfg: SfmConfig,
+    camera_params: tuple[float, float, float, float] | None,
+) -> None:
+    """SIFT of every image into a new COLMAP database `db` (one shared camera unless configured)."""
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = cfg.camera_model
+    params = camera_params
+    if params is None and cfg.default_fov_deg is not None:
+        import math
+
+        f = width / (2.0 * math.tan(math.radians(cfg.default_fov_deg) / 2.0))
+        params = (f, f, width / 2.0, height / 2.0)
+    if params is not None:
+        reader.camera_params = ",".join(repr(float(v)) for v in params)
+    extraction = pycolmap.FeatureExtractionOptions()
+    extraction.num_threads = cfg.num_threads
+    extraction.sift.max_num_features = cfg.max_num_features
+    extraction.sift.domain_size_pooling = cfg.domain_size_pooling
+    extraction.sift.peak_threshold = cfg.peak_threshold
+    extraction.sift.estimate_affine_shape = cfg.estimate_affine_shape
+    mode = pycolmap.CameraMode.SINGLE if cfg.shared_camera else pycolmap.CameraMode.PER_IMAGE
+    pycolmap.extract_features(db, images_dir, names, camera_mode=mode, reader_options=reader,
+                              extraction_options=extraction, device=pycolmap.Device.cpu)  # fmt: skip
 
 
 def _pipeline(attempt: SfmAttempt, cfg: SfmConfig) -> Any:

@@ -71,9 +71,21 @@ def test_sequential_pairing_registers_a_walk(tmp_path: Path) -> None:
     )
     scene = load_scene(generate_scenario(tmp_path / "scene", config))
     # Plain SIFT (no DSP): the pairing is under test, not the descriptors; 8x faster to extract.
-    sfm = SfmConfig(max_exhaustive_images=10, domain_size_pooling=False)
-    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm", sfm)
+    # A target no model reaches: every attempt runs, on the features extracted once.
+    sfm = SfmConfig(max_exhaustive_images=10, domain_size_pooling=False, target_fraction=1.01)
+    stages: list[str] = []
+    result = reconstruct(scene.root / "pre" / "images", tmp_path / "sfm", sfm, lambda s, f: stages.append(s))
     assert result.fraction >= 0.95, result.history
+    assert [h["attempt"] for h in result.history][: len(sfm.attempts)] == [a.name for a in sfm.attempts]
+    assert sum(s.endswith(": features") for s in stages) == 1, stages
+    keypoints = []
+    for folder in sorted((tmp_path / "sfm").glob("attempt_*")):
+        database = pycolmap.Database.open(str(folder / "database.db"))
+        keypoints.append([_stored_features(database, i)[0] for i in (1, 2)])
+        database.close()
+    assert len(keypoints) == len(sfm.attempts) >= 2
+    for other in keypoints[1:]:
+        assert all(np.array_equal(a, b) for a, b in zip(keypoints[0], other, strict=True))
 
 
 def test_bad_inputs_are_clear_errors(tmp_path: Path) -> None:
