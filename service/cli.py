@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from scar3d_core.cli import _fail, app
+from scar3d_core.errors import Scar3dError
 from service.logs import configure_logging, log_event
 
 db_app = typer.Typer(help="The service's database schema (Alembic migrations).", no_args_is_help=True)
@@ -135,7 +136,10 @@ def worker(
     except MigrationError as exc:
         raise _fail(exc) from exc
     celery = make_celery(settings)
-    stop = start_sweeper(settings)
+    try:
+        stop = start_sweeper(settings)
+    except (Scar3dError, ValueError) as exc:  # e.g. a bad SCAR3D_PIPELINE_CONFIG
+        raise _fail(exc) from exc
     log.info(log_event("worker_started", queues=queues or settings.queue, concurrency=concurrency))
     try:
         celery.worker_main(["worker", "--queues", queues or settings.queue, "--concurrency", str(concurrency),

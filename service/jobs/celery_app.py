@@ -130,20 +130,24 @@ def sweep(settings: Settings, factory: sessionmaker[Session], dispatch: CeleryDi
     send_webhooks(settings, factory)
 
 
-def prepare_fork() -> None:
+def prepare_fork(settings: Settings | None = None) -> None:
     """Finish what a thread of the worker's main process could be doing, under a lock, when the
     prefork pool forks a child: the child inherits the lock held, by a thread it does not have.
 
     SQLAlchemy configures the ORM mappers on their first use, under a process-wide lock. Seen: the
     sweeper's first query configured them while the pool forked; the child's first query then
     waited on that lock for ever, and its job never ran. Configured here, before the sweeper
-    starts, no later query takes the lock."""
+    starts, no later query takes the lock. `Settings.pipeline` is a cached property, computed
+    under a lock shared by every instance (Python 3.11): computed here too, which also makes a bad
+    SCAR3D_PIPELINE_CONFIG fail at start rather than at the first job."""
     configure_mappers()
+    if settings is not None:
+        _ = settings.pipeline
 
 
 def start_sweeper(settings: Settings) -> threading.Event:
     """Run `sweep` every `settings.sweep_s` in a daemon thread; set the returned event to stop it."""
-    prepare_fork()
+    prepare_fork(settings)
     stop = threading.Event()
     factory = make_sessionmaker(make_engine(settings.resolved_database_url))
     dispatch = CeleryDispatcher(settings, factory)

@@ -266,6 +266,15 @@ def test_pipeline_configs_round_trip_through_json_and_name_bad_fields(tmp_path: 
     path = tmp_path / "p.json"
     path.write_text(json.dumps({"update": {"iterations": 5}}))
     assert Settings(pipeline_config=path).pipeline.update.iterations == 5
+    # A worker computes it before its threads start (celery_app.prepare_fork): a bad file fails there.
+    from service.jobs.celery_app import prepare_fork
+
+    settings = Settings(pipeline_config=path)
+    prepare_fork(settings)
+    assert settings.__dict__["pipeline"].update.iterations == 5  # cached: later reads take no lock
+    path.write_text(json.dumps({"update": {"iterations": "many"}}))
+    with pytest.raises(ConfigError, match="expected an integer"):
+        prepare_fork(Settings(pipeline_config=path))
 
 
 def test_gpu_job_kinds_go_to_the_gpu_queue() -> None:
