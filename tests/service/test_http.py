@@ -467,6 +467,8 @@ def test_a_crashed_server_finishes_the_job_with_exactly_one_new_version(
     assert "event=job_requeued" in server.log
 
 
+# The build job's SfM and training do not touch the database; its commit is the import's, tested on both.
+@pytest.mark.parametrize("database_url", ["postgresql"], indirect=True)
 def test_a_baseline_built_from_dense_photos(server: Server, synthetic_site: SyntheticSite) -> None:
     with admin(server) as a:
         assert a.post("/v1/sites", json={"name": "built"}).status_code == 201
