@@ -36,8 +36,9 @@ class DifferenceConfig:
     """'pca': D is the difference projected on the features' first principal direction (paper);
     'norm': the length of the difference, signed by that projection. A change orthogonal to the
     direction -- a purple ball on a grey shelf in a scene that varies mostly in brightness -- is
-    invisible to the projection. 2D F1 over eight scenarios: 'pca' 0.31, 'norm' 0.35; not yet
-    measured through the full chain on the whole suite, so not the default."""
+    invisible to the projection. Full method on the standard suite (2026-12-17): 'pca' F1 0.369,
+    'norm' 0.404; not the default yet: on the toy scenes of the tests its masks spread past the
+    object's edges (docs/detection.md)."""
     k_sigma: float = 4.0
     """Thresholds lie this many robust standard deviations of D from its median."""
     min_threshold: float = 0.06
