@@ -43,6 +43,11 @@ class DifferenceConfig:
     """Thresholds lie this many robust standard deviations of D from its median."""
     min_threshold: float = 0.06
     """... and at least this far from it (feature units; the default encoder's are colour units)."""
+    peak_fraction: float = 0.0
+    """... and at least this fraction of the view's peak |D - median| (its `peak_quantile`): a floor
+    that follows the change's own strength, so a strong change's blurred edge stays out (0: off)."""
+    peak_quantile: float = 0.999
+    """The quantile of |D - median| taken as the view's peak (robust to a few extreme pixels)."""
     smooth_sigma: float = 0.0
     """Gaussian blur (feature pixels) of D before thresholding (0: none)."""
     min_area_fraction: float = 0.0005
@@ -87,8 +92,14 @@ def signed_distance(
 def thresholds(dist: Tensor, config: DifferenceConfig) -> tuple[float, float]:
     """(eps1, eps2) for a signed-distance map [h, w]: eps1 >= median >= eps2."""
     med = float(dist.median())
-    spread = MAD_TO_SIGMA * float((dist - med).abs().median())
+    deviation = (dist - med).abs()
+    spread = MAD_TO_SIGMA * float(deviation.median())
     half = max(config.k_sigma * spread, config.min_threshold)
+    if config.peak_fraction > 0:
+        half = max(
+            half,
+            config.peak_fraction * float(torch.quantile(deviation.flatten().double(), config.peak_quantile)),
+        )
     return med + half, med - half
 
 

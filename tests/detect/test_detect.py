@@ -207,6 +207,26 @@ def test_norm_projection_sees_a_change_orthogonal_to_the_principal_direction() -
         signed_distance(f_ren, f_post, projection="magic")
 
 
+def test_the_peak_floor_keeps_a_strong_change_s_blurred_edge_out() -> None:
+    """`peak_fraction`: with exact renders the spread is 0 and only the floor decides; a floor at a
+    share of the peak keeps the weak edge of a strong change out, and never loosens a threshold."""
+    dist = torch.zeros(40, 40, dtype=torch.float64)
+    dist[10:20, 10:20] = 1.0  # the change
+    dist[8:22, 8:22] = torch.where(
+        dist[8:22, 8:22] > 0, dist[8:22, 8:22], torch.tensor(0.1, dtype=torch.float64)
+    )
+    plain = DifferenceConfig()
+    floored = replace(plain, peak_fraction=0.3)
+    e1, _ = thresholds(dist, plain)
+    f1, f2 = thresholds(dist, floored)
+    assert e1 == pytest.approx(plain.min_threshold) and f1 == pytest.approx(0.3) and f2 == pytest.approx(-0.3)
+    m_plain, _ = directional_masks(dist, 40, 40, plain)
+    m_floor, _ = directional_masks(dist, 40, 40, floored)
+    assert int(m_plain.sum()) == 14 * 14 and int(m_floor.sum()) == 10 * 10  # the edge (0.1) is out
+    quiet = torch.zeros(40, 40, dtype=torch.float64)  # no change: the floor never goes below min_threshold
+    assert thresholds(quiet, floored)[0] == pytest.approx(plain.min_threshold)
+
+
 def test_a_change_seen_in_one_view_only_is_dropped() -> None:
     cam, room, obj = _scene_with_object()
     with_obj = GaussianModel.cat([room, obj])
