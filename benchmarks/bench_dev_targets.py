@@ -55,6 +55,7 @@ def main() -> None:
     parser.add_argument("--work", type=Path, required=True)
     parser.add_argument("--scene", type=Path, default=DEFAULT_SCENE)
     parser.add_argument("--max-minutes", type=float, default=None, help="baseline training cap (CLI default)")
+    parser.add_argument("--config", type=Path, default=None, help="DetectConfig JSON for `scar3d detect`")
     parser.add_argument("--write", type=Path, default=None)
     args = parser.parse_args()
     work, scene = args.work, args.scene
@@ -82,8 +83,17 @@ def main() -> None:
         result = work / name / "result"
         shutil.rmtree(result, ignore_errors=True)
         try:
+            config = ["--config", args.config] if args.config else []
             seconds = _cli(
-                "detect", bundle_dir, batch_dir, "--out", result, "--targets", cameras, "--align-targets"
+                "detect",
+                bundle_dir,
+                batch_dir,
+                "--out",
+                result,
+                "--targets",
+                cameras,
+                "--align-targets",
+                *config,
             )
         except CliFailed as exc:
             rows[name] = {"failed": str(exc)}
@@ -110,7 +120,9 @@ def main() -> None:
         f"({iterations} iterations{f', {build_s / 60:.0f} min' if build_s else ''}); per scenario `scar3d "
         "detect --targets cameras.json --align-targets` on 6 of the 8 post photos; the cameras file holds "
         f"the scene's ground-truth pre and post cameras; the 2 post views left out (indices {HELD_OUT}) "
-        "are the targets scored. F1 / IoU / precision / recall, means over the scenarios:",
+        "are the targets scored"
+        + (f"; detection settings {args.config.read_text().strip()}" if args.config else "")
+        + ". F1 / IoU / precision / recall, means over the scenarios:",
         "",
         "| masks | F1 | IoU | precision | recall |",
         "|---|---|---|---|---|",
