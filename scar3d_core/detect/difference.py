@@ -1,9 +1,10 @@
 """2D difference (ALGORITHM.md section 1): PCA signed distance between render and photo features.
 
 For a pair, the features of both images are pooled, centred, and their first principal
-direction v is found; D(p) = (f_ren(p) - f_post(p)) . v / |v|. The signed distance is computed
-at the feature resolution and the scalar map upsampled (`projection="norm"` uses the full length of the
-feature difference, signed by that projection, so a change orthogonal to v is not lost). Two
+direction v is found; the paper's D(p) = (f_ren(p) - f_post(p)) . v / |v| (`projection="pca"`).
+By default D is the full length of the feature difference, signed by that projection
+(`projection="norm"`), so a change orthogonal to v is not lost. D is computed at the feature
+resolution and the scalar map upsampled. Two
 directional masks follow:
 M1 = D > eps1 and M2 = D < eps2. The sign of v is arbitrary; which mask holds additions is
 decided later (section 4), per change region.
@@ -11,7 +12,8 @@ decided later (section 4), per change region.
 Thresholds are chosen automatically, per view: the spread of D over a view is estimated
 robustly (MAD around the median, so changed pixels barely move it) and eps = median +- k x
 spread, but never closer to the median than `min_threshold` (in feature units): a view without
-change has a small spread, and the floor keeps its render noise out of the masks. The code's
+change has a small spread, and the floor keeps its render noise out of the masks; nor closer than
+`peak_fraction` of the view's strongest difference, which keeps a strong change's blurred edge out. The code's
 single PCA direction fitted over all views of the batch is available as `pca="batch"`.
 """
 
@@ -32,20 +34,22 @@ class DifferenceConfig:
 
     pca: str = "pair"
     """'pair': one PCA direction per render/photo pair (paper); 'batch': one over all views (code)."""
-    projection: str = "pca"
-    """'pca': D is the difference projected on the features' first principal direction (paper);
-    'norm': the length of the difference, signed by that projection. A change orthogonal to the
+    projection: str = "norm"
+    """'norm' (default): the length of the difference, signed by its projection on the features'
+    first principal direction; 'pca': the projection itself (the paper). A change orthogonal to the
     direction -- a purple ball on a grey shelf in a scene that varies mostly in brightness -- is
-    invisible to the projection. Full method on the standard suite (2026-12-17): 'pca' F1 0.369,
-    'norm' 0.404; not the default yet: on the toy scenes of the tests its masks spread past the
-    object's edges (docs/detection.md)."""
+    invisible to the projection. Full method on the standard suite (2026-12-17, with
+    `peak_fraction` 0.3): 'norm' F1 0.413 / IoU 0.328, 'pca' 0.369 / 0.279 (docs/detection.md)."""
     k_sigma: float = 4.0
     """Thresholds lie this many robust standard deviations of D from its median."""
     min_threshold: float = 0.06
     """... and at least this far from it (feature units; the default encoder's are colour units)."""
-    peak_fraction: float = 0.0
+    peak_fraction: float = 0.3
     """... and at least this fraction of the view's peak |D - median| (its `peak_quantile`): a floor
-    that follows the change's own strength, so a strong change's blurred edge stays out (0: off)."""
+    that follows the change's own strength, so a strong change's blurred edge stays out (0: off).
+    Needed by 'norm': with exact renders the spread is 0 and the fixed floor alone let the length
+    of a strong change's blurred edge into the mask (toy scenes: mask F1 0.44-0.53 without, 0.83-0.85
+    with)."""
     peak_quantile: float = 0.999
     """The quantile of |D - median| taken as the view's peak (robust to a few extreme pixels)."""
     smooth_sigma: float = 0.0

@@ -215,7 +215,7 @@ def test_the_peak_floor_keeps_a_strong_change_s_blurred_edge_out() -> None:
     dist[8:22, 8:22] = torch.where(
         dist[8:22, 8:22] > 0, dist[8:22, 8:22], torch.tensor(0.1, dtype=torch.float64)
     )
-    plain = DifferenceConfig()
+    plain = DifferenceConfig(peak_fraction=0.0)
     floored = replace(plain, peak_fraction=0.3)
     e1, _ = thresholds(dist, plain)
     f1, f2 = thresholds(dist, floored)
