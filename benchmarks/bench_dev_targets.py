@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_dev_update import DEFAULT_SCENE, HELD_OUT, KINDS, CliFailed, _cli  # noqa: E402
+from bench_dev_update import DEFAULT_SCENE, HELD_OUT, KINDS, CliFailed, _cli, dev_bundle  # noqa: E402
 from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
@@ -59,12 +59,9 @@ def main() -> None:
     parser.add_argument("--write", type=Path, default=None)
     args = parser.parse_args()
     work, scene = args.work, args.scene
-    bundle_dir = work / "bundle"
-    build_s = 0.0
-    if not (bundle_dir / "manifest.json").exists():
-        shutil.rmtree(bundle_dir, ignore_errors=True)
-        extra = ["--max-minutes", str(args.max_minutes)] if args.max_minutes else []
-        build_s = _cli("baseline", "build", scene / "pre" / "images", "--out", bundle_dir, *extra)
+    bundle_dir, build_s = dev_bundle(
+        work, scene, ["--max-minutes", str(args.max_minutes)] if args.max_minutes else []
+    )
     iterations = load_bundle(bundle_dir).manifest.get("build", {}).get("iterations", "?")
     pre_cameras = json.loads((scene / "pre" / "cameras.json").read_text())
     rows: dict[str, dict[str, object]] = {}

@@ -58,6 +58,16 @@ def _cli(*args: str | Path) -> float:
     return time.perf_counter() - t
 
 
+def dev_bundle(work: Path, scene: Path, build_args: list[str]) -> tuple[Path, float]:
+    """The scene's baseline at work/bundle, built by `scar3d baseline build BUILD_ARGS` unless a
+    previous run left it; (folder, seconds the build took, 0 when reused)."""
+    bundle_dir = work / "bundle"
+    if (bundle_dir / "manifest.json").exists():
+        return bundle_dir, 0.0
+    shutil.rmtree(bundle_dir, ignore_errors=True)
+    return bundle_dir, _cli("baseline", "build", scene / "pre" / "images", "--out", bundle_dir, *build_args)
+
+
 def _registered(bundle: Bundle, images: Path) -> list[tuple[str, Camera]]:
     """(photo name, camera in the bundle's frame) of the photos that register."""
     regs = register_batch(bundle, images)
@@ -80,12 +90,9 @@ def main() -> None:
     parser.add_argument("--write", type=Path, default=None)
     args = parser.parse_args()
     work, scene = args.work, args.scene
-    bundle_dir = work / "bundle"
-    build_s = 0.0
-    if not (bundle_dir / "manifest.json").exists():
-        shutil.rmtree(bundle_dir, ignore_errors=True)
-        extra = ["--iterations", str(args.iterations)] if args.iterations else []
-        build_s = _cli("baseline", "build", scene / "pre" / "images", "--out", bundle_dir, *extra)
+    bundle_dir, build_s = dev_bundle(
+        work, scene, ["--iterations", str(args.iterations)] if args.iterations else []
+    )
     bundle = load_bundle(bundle_dir)
     iterations = bundle.manifest.get("build", {}).get("iterations", "?")
     cfg = UpdateEvalConfig(finetune=FinetuneConfig(iterations=args.finetune_iterations))
