@@ -29,7 +29,7 @@ from scar3d_core.scene.bundle import (
     load_bundle,
     write_bundle,
 )
-from scar3d_core.scene.camera import Camera
+from scar3d_core.scene.camera import Camera, camera_entries
 from scar3d_core.scene.gaussians import spatial_order
 from scar3d_core.scene.imageio import load_image, save_image
 from scar3d_core.scene.ply import read_ply
@@ -231,10 +231,7 @@ def read_cameras_json(path: str | Path) -> dict[str, Camera]:
         raw = json.loads(Path(path).read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise Scar3dError(f"{path}: not a readable cameras JSON ({exc})") from exc
-    entries = (
-        raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e) for i, e in enumerate(raw))
-    )
-    return {Path(n).stem: Camera.from_dict(e, n) for n, e in entries}
+    return {Path(n).stem: Camera.from_dict(e, n) for n, e in camera_entries(raw)}
 
 
 def read_target_cameras(bundle: Bundle, path: str | Path, align: bool = False) -> list[Camera]:

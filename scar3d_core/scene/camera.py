@@ -148,6 +148,14 @@ class Camera:
         )
 
 
+def camera_entries(raw: dict[str, Any] | list[dict[str, Any]]) -> list[tuple[str, dict[str, Any]]]:
+    """(name, entry) pairs of a parsed `cameras.json`: {name: entry}, or a list of entries named by
+    their "name" field (else by their position)."""
+    if isinstance(raw, dict):
+        return list(raw.items())
+    return [(str(e.get("name", str(i))), e) for i, e in enumerate(raw)]
+
+
 def _as_4x4(m: Tensor, label: str) -> Tensor:
     if tuple(m.shape) == (4, 4):
         return m

@@ -312,16 +312,13 @@ def _import_bundle_zip(settings: Settings, factory: sessionmaker[Session], stora
 
 
 def _camera_options(options: dict[str, Any], by_client: dict[str, Path]) -> tuple[dict[str, Any] | None, ...]:
-    from scar3d_core.scene.camera import Camera
+    from scar3d_core.scene.camera import Camera, camera_entries
 
     def cams(raw: Any) -> dict[str, Camera] | None:
         if raw is None:
             return None
-        entries = (
-            raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e) for i, e in enumerate(raw))
-        )
         out = {}
-        for name, entry in entries:
+        for name, entry in camera_entries(raw):
             stem = Path(name).stem
             if stem in by_client:
                 out[by_client[stem].stem] = Camera.from_dict(entry, by_client[stem].name)
@@ -334,14 +331,12 @@ def _camera_options(options: dict[str, Any], by_client: dict[str, Path]) -> tupl
 
 def _target_cameras(options: dict[str, Any]) -> list[Any] | None:
     """The batch's extra target cameras (Camera; checked on upload), named by their stems."""
-    from scar3d_core.scene.camera import Camera
+    from scar3d_core.scene.camera import Camera, camera_entries
 
     raw = options.get("targets")
     if raw is None:
         return None
-    entries = raw.items() if isinstance(raw, dict) else ((e.get("name", str(i)), e)
-                                                         for i, e in enumerate(raw))  # fmt: skip
-    return [Camera.from_dict(entry, Path(str(name)).stem) for name, entry in entries]
+    return [Camera.from_dict(entry, Path(name).stem) for name, entry in camera_entries(raw)]
 
 
 def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim, work: Path,
