@@ -103,6 +103,7 @@ def target_masks(
     hulls = [o for o in detection.objects if o not in footprint]
     batch = [v for v in detection.views if v.owner is not None and v.depth is not None]
     labels = {o.id: o.label for o in detection.objects}
+    removal_ids = torch.tensor([o.id for o in detection.objects if o.label == REMOVAL], dtype=torch.int64)
     out = []
     for cam in cameras:
         with torch.no_grad():
@@ -120,7 +121,6 @@ def target_masks(
         if hulls and batch:
             hull_owner = _hull_owner(cam, depth, batch, [o.id for o in hulls], cfg)
             owner = torch.where(owner < 0, hull_owner, owner)
-        removal_ids = torch.tensor([o.id for o in detection.objects if o.label == REMOVAL], dtype=torch.int64)
         masked = owner >= 0
         is_removal = torch.isin(owner, removal_ids) & masked
         ids, counts = torch.unique(owner[masked], return_counts=True)
