@@ -57,6 +57,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -169,6 +175,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -245,6 +257,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -337,6 +355,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -414,6 +438,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -514,6 +544,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -593,6 +629,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -693,6 +735,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -775,6 +823,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -863,6 +917,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -945,6 +1005,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -1054,6 +1120,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -1142,6 +1214,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -1224,6 +1302,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -1344,6 +1428,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -1455,6 +1545,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -1572,6 +1668,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -1650,6 +1752,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -1741,6 +1849,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -1840,6 +1954,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -1951,6 +2071,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -2033,6 +2159,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -2125,6 +2257,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -2229,6 +2367,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -2328,6 +2472,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -2400,6 +2550,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -2489,6 +2645,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -2561,6 +2723,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:
@@ -2639,6 +2807,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -2713,6 +2887,12 @@ paths:
             application/problem+json:
               schema:
                 $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
         '413':
           description: Too large
           content:
@@ -2781,6 +2961,12 @@ paths:
                 $ref: '#/components/schemas/Problem'
         '409':
           description: Conflicts with the current state
+          content:
+            application/problem+json:
+              schema:
+                $ref: '#/components/schemas/Problem'
+        '410':
+          description: Deleted by the retention rules
           content:
             application/problem+json:
               schema:

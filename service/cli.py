@@ -158,7 +158,8 @@ def gc(
     ] = None,
 ) -> None:
     """Apply the sites' retention policies: delete the versions they do not keep, then the stored
-    chunks and folders no kept version uses. Safe while jobs run."""
+    chunks and folders no kept version uses, and the change results of jobs older than
+    SCAR3D_JOB_RESULTS_DAYS (when set). Safe while jobs run."""
     from service.db.migrate import MigrationError, check_current
     from service.db.session import make_engine, make_sessionmaker
     from service.gc import collect
@@ -173,7 +174,9 @@ def gc(
     factory = make_sessionmaker(make_engine(settings.resolved_database_url))
     grace = settings.gc_grace_s if grace_s is None else grace_s
     try:
-        reports = collect(factory, settings.storage(), policy, grace, dry_run, site)
+        reports = collect(
+            factory, settings.storage(), policy, grace, dry_run, site, settings.job_results_days
+        )
     except KeyError as exc:
         raise _fail(ValueError(f"no site named {site!r}")) from exc
     verb = "would delete" if dry_run else "deleted"
@@ -181,6 +184,11 @@ def gc(
         typer.echo(
             f"{r.site}: kept {r.kept}; {verb} versions {r.deleted_versions}, {r.deleted_chunks} chunks "
             f"({r.freed_bytes} bytes), {r.deleted_folders} folders; {r.stored_bytes} bytes stored"
+            + (
+                f"; {verb} the change results of {len(r.expired_results)} jobs ({r.expired_bytes} bytes)"
+                if r.expired_results
+                else ""
+            )  # fmt: skip
         )
 
 

@@ -107,6 +107,10 @@ class Settings(BaseSettings):
     gc_every_s: float = Field(default=3600.0, ge=0)
     """The embedded pool and `scar3d worker` apply the retention policies this often (0: only
     `scar3d gc` does)."""
+    job_results_days: float = Field(default=0.0, ge=0)
+    """The stored change results of jobs that finished more than this many days ago are deleted by
+    the collection (0: kept for ever). Their summaries stay (GET /v1/sites/{site}/changes lists their
+    change objects); their masks, renders and recording answer 410 result-expired."""
     gc_grace_s: float = Field(default=6 * 3600.0, gt=0)
     """Unused stored chunks and version folders younger than this are not collected (longer than the
     time a job takes from writing its new version's chunks to committing it)."""

@@ -1,6 +1,8 @@
 """Retention and garbage collection of scene versions (`scar3d gc`, and on a schedule in the
 service): versions a site's policy does not keep are deleted, then every stored chunk no kept
-version uses is deleted.
+version uses is deleted. With `results_days` > 0 the stored change results of jobs that finished
+longer ago are deleted too (masks, renders, the recording, the fold's SIFT features: ~5 MB per
+batch of 8 photos); the job row keeps its summary, so the site's change history still lists them.
 
 Safe while jobs run: the latest version (the base of every queued job), the base version of every
 running job and pinned versions are always kept; a chunk or version folder is deleted only when it
@@ -108,11 +110,22 @@ class GcReport:
     deleted_folders: int = 0
     stored_bytes: int = 0
     """Bytes of chunks left under the site's blobs (after the collection)."""
+    expired_results: list[str] = field(default_factory=list)
+    """Public ids of the jobs whose stored change results were deleted (`results_days`)."""
+    expired_bytes: int = 0
+    """Bytes of those results."""
+
+
+FINISHED = ("succeeded", "failed", "cancelled")
+RESULT_EXPIRED = "result_expired_at"
+"""Summary entry of a job whose stored change result the retention rule deleted: when (ISO 8601)."""
 
 
 def collect_site(factory: sessionmaker[Session], storage: Storage, site_name: str, default: RetentionPolicy,
-                 grace_s: float, dry_run: bool = False, now: datetime | None = None) -> GcReport:  # fmt: skip
-    """Apply the site's retention policy, then delete the chunks and version folders nothing uses."""
+                 grace_s: float, dry_run: bool = False, now: datetime | None = None,
+                 results_days: float = 0.0) -> GcReport:  # fmt: skip
+    """Apply the site's retention policy, then delete the chunks and version folders nothing uses,
+    and the stored change results of jobs finished more than `results_days` ago (0: none)."""
     now = now or datetime.now(UTC)
     report = GcReport(site_name)
     with transaction(factory) as db:
@@ -139,6 +152,8 @@ def collect_site(factory: sessionmaker[Session], storage: Storage, site_name: st
             storage.delete(location)
             storage.delete(f"{THUMBS}/{location}")
     _sweep(storage, site_id, kept_locations, time.time() - grace_s, dry_run, report)  # file times: the clock
+    if results_days > 0:
+        _expire_results(factory, storage, site_id, now - timedelta(days=results_days), now, dry_run, report)
     log.info(log_event("gc_done", site=site_name, deleted_versions=len(report.deleted_versions),
                        deleted_chunks=report.deleted_chunks, freed_bytes=report.freed_bytes))  # fmt: skip
     return report
@@ -177,13 +192,48 @@ def _sweep(storage: Storage, site_id: int, kept: list[str], before: float, dry_r
             report.deleted_folders += 1
 
 
+def job_folder(public_id: str) -> str:
+    """The storage folder of a job's change results, every attempt's (service/jobs/runner.py)."""
+    return f"jobs/{public_id}"
+
+
+def _expire_results(factory: sessionmaker[Session], storage: Storage, site_id: int, before: datetime,
+                    now: datetime, dry_run: bool, report: GcReport) -> None:  # fmt: skip
+    """Delete the stored change results of the site's jobs that finished before `before`.
+
+    The row goes first (its result link disappears, its summary records when), then the files: an
+    answer never points at a deleted result. A job that is retried later computes its result
+    again."""
+    with transaction(factory) as db:
+        jobs = db.scalars(
+            select(Job).where(
+                Job.site_id == site_id,
+                Job.state.in_(FINISHED),
+                Job.finished_at.is_not(None),
+                Job.finished_at < before,
+            )  # fmt: skip
+        ).all()
+        expired = [j for j in jobs if not (j.summary or {}).get(RESULT_EXPIRED)]
+        for job in expired:
+            report.expired_results.append(job.public_id)
+            report.expired_bytes += sum(size for _, size, _ in storage.entries(job_folder(job.public_id)))
+            if not dry_run:
+                job.summary = {**(job.summary or {}), RESULT_EXPIRED: now.isoformat()}
+                job.result_location = None
+    if not dry_run:
+        for public_id in report.expired_results:
+            storage.delete(job_folder(public_id))
+
+
 def collect(factory: sessionmaker[Session], storage: Storage, default: RetentionPolicy, grace_s: float,
-            dry_run: bool = False, site: str | None = None) -> list[GcReport]:  # fmt: skip
-    """Collect one site or every site."""
+            dry_run: bool = False, site: str | None = None,
+            results_days: float = 0.0) -> list[GcReport]:  # fmt: skip
+    """Collect one site or every site (`collect_site`)."""
     with transaction(factory) as db:
         names = [site] if site is not None else list(db.scalars(select(Site.name).order_by(Site.id)))
     started = time.perf_counter()
-    reports = [collect_site(factory, storage, name, default, grace_s, dry_run) for name in names]
+    reports = [collect_site(factory, storage, name, default, grace_s, dry_run, results_days=results_days)
+               for name in names]  # fmt: skip
     log.info(log_event("gc_finished", sites=len(reports), seconds=round(time.perf_counter() - started, 3)))
     return reports
 
@@ -208,6 +258,6 @@ class ScheduledCollection:
         with self._running:
             try:
                 collect(self.factory, self.settings.storage(), self.settings.retention_policy(),
-                        self.settings.gc_grace_s)  # fmt: skip
+                        self.settings.gc_grace_s, results_days=self.settings.job_results_days)  # fmt: skip
             except Exception:
                 log.exception(log_event("gc_failed"))

@@ -43,6 +43,7 @@ from service.api.routes import jobs as job_routes
 from service.api.routes import versions as version_routes
 from service.db import crud
 from service.db.models import Job, SceneVersion, Site
+from service.gc import RESULT_EXPIRED
 from service.images import ADDITION_RGB, REMOVAL_RGB, overlay
 from service.logs import log_event
 from service.security import Principal
@@ -275,6 +276,11 @@ def job_page(job_id: str, request: Request, db: SessionDep, state: StateDep, pri
         body += _legend() + _views_table(job, doc.get("views", []))
         body += "<h2>Change objects</h2>" + _objects_table(doc.get("objects", []))
         body += _recording_link(state, job, request)
+    elif (job.summary or {}).get(RESULT_EXPIRED):
+        body += (
+            f"<p class=muted>The change result (masks, renders, recording) was deleted on "
+            f"{_e(str(job.summary[RESULT_EXPIRED]))} by the retention rule; the summary above remains.</p>"
+        )
     if job.result_version is not None:
         body += (
             f"<p>New version: {_link(_site_url(site) + f'#v{job.result_version}', job.result_version)}</p>"

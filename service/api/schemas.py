@@ -150,7 +150,8 @@ class Problem(BaseModel):
 
 PROBLEM_REF = "#/components/schemas/Problem"
 PROBLEM_STATUSES = {400: "Bad request", 401: "No or invalid API key", 403: "The key may not do this",
-                    404: "Not found", 409: "Conflicts with the current state", 413: "Too large",
+                    404: "Not found", 409: "Conflicts with the current state",
+                    410: "Deleted by the retention rules", 413: "Too large",
                     415: "Unsupported media type", 422: "Invalid request", 500: "Internal error",
                     503: "Unavailable"}  # fmt: skip
 PROBLEM_RESPONSES: dict[int | str, dict[str, Any]] = {

@@ -22,6 +22,7 @@ from service.config import Settings
 from service.db.models import Batch, Job, SceneVersion, Site
 from service.db.session import make_engine, make_sessionmaker, transaction
 from service.faults import failpoint
+from service.gc import job_folder
 from service.jobs.queue import (
     JOB_OPTIONS,
     STORED_RESULT,
@@ -386,7 +387,7 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
             kind = "registration-failed" if "could be registered" in str(exc) else "pipeline-error"
             raise JobFailed(str(exc), kind) from exc
         reporter("commit: writing the change result", 0.6)
-        result_key = f"jobs/{claim.public_id}/a{claim.attempts}/result"
+        result_key = f"{job_folder(claim.public_id)}/a{claim.attempts}/result"
         _store(storage, result_dir, result_key, "the change result")
         note_result(factory, claim, {"key": result_key, "base_version": base.number})
     summary = _result_summary(read_result(result_dir).doc, base.number)

@@ -232,3 +232,68 @@ def test_gc_keeps_what_the_policy_names_and_every_chunk_those_versions_use(
     assert dry.deleted_folders == 5  # the 4 versions' and the crashed attempt's
     again = collect_site(factory, storage, "g", policy, grace_s=3600, now=NOW)
     assert again.deleted_versions == [] and again.deleted_chunks == 0  # nothing more to collect
+
+
+def test_gc_expires_old_job_results_and_keeps_their_summaries(tmp_path: Path) -> None:
+    """`results_days`: the stored change results of jobs finished longer ago go; the job rows keep
+    their summaries; newer results, unfinished jobs and every version stay; the API answers 410."""
+    from fastapi.testclient import TestClient
+
+    from service.api.app import create_app
+    from service.config import Settings
+    from service.gc import RESULT_EXPIRED, job_folder
+
+    url = f"sqlite:///{tmp_path / 'jobs.db'}"
+    upgrade(url)
+    factory = make_sessionmaker(make_engine(url))
+    admin = "s3d_admin_" + "r" * 40
+    settings = Settings(data_dir=tmp_path / "data", database_url=url, admin_key=admin, job_results_days=30)  # type: ignore[arg-type]
+    storage = settings.storage()
+    with transaction(factory) as db:
+        site_id = crud.create_site(db, "r", "").id
+    locations = stored_history(
+        storage, factory, site_id, tmp_path, 2, seed=3, photos=2, gaussians=1000, age_days=60
+    )
+    change = {"id": 0, "label": "removal", "box_min": [0, 0, 0], "box_max": [1, 1, 1], "views": ["v"]}
+    ids = {}
+    for name, state, age in (("old", "succeeded", 45), ("new", "succeeded", 5), ("failed", "failed", 40),
+                             ("queued", "queued", None)):  # fmt: skip
+        with transaction(factory) as db:
+            job = crud.add_job(db, site_id, "batch", None, None)
+            ids[name] = job.public_id
+            key = f"{job_folder(job.public_id)}/a1/result"
+            job.state, job.summary = state, {"objects": 1, "changes": [change]}
+            job.finished_at = None if age is None else NOW - timedelta(days=age)
+            job.result_location = key if state == "succeeded" else None
+            job.base_version, job.result_version = (1, 2) if state == "succeeded" else (1, None)
+        storage.put_bytes(f"{key}/result.json", json.dumps({"views": [], "objects": [change]}).encode())
+        storage.put_bytes(f"{key}/features.npz", b"f" * 5000)
+    dry = collect_site(factory, storage, "r", RetentionPolicy(), grace_s=3600, dry_run=True, now=NOW,
+                       results_days=30)  # fmt: skip
+    assert sorted(dry.expired_results) == sorted([ids["old"], ids["failed"]]) and dry.expired_bytes > 10_000
+    assert storage.exists(f"{job_folder(ids['old'])}/a1/result/features.npz")  # a dry run deletes nothing
+    report = collect_site(factory, storage, "r", RetentionPolicy(), grace_s=3600, now=NOW, results_days=30)
+    assert sorted(report.expired_results) == sorted(dry.expired_results) and report.kept == [1, 2]
+    for name in ("old", "failed"):
+        assert storage.entries(job_folder(ids[name])) == []
+    for name in ("new", "queued"):
+        assert storage.exists(f"{job_folder(ids[name])}/a1/result/features.npz")
+    for location in locations.values():
+        assert storage.exists(f"{location}/files.json")
+    with transaction(factory) as db:
+        old = crud.get_job(db, ids["old"])
+        assert old is not None and old.result_location is None
+        assert old.summary[RESULT_EXPIRED] == NOW.isoformat() and old.summary["changes"] == [change]
+    again = collect_site(factory, storage, "r", RetentionPolicy(), grace_s=3600, now=NOW, results_days=30)
+    assert again.expired_results == []
+
+    with TestClient(create_app(settings, run_jobs=False)) as http:
+        headers = {"Authorization": f"Bearer {admin}"}
+        gone = http.get(f"/v1/jobs/{ids['old']}/result", headers=headers)
+        assert gone.status_code == 410 and gone.json()["type"].endswith("result-expired"), gone.text
+        assert "retention" in gone.json()["detail"]
+        assert http.get(f"/v1/jobs/{ids['old']}/views/v/change.png", headers=headers).status_code == 410
+        assert "result" not in http.get(f"/v1/jobs/{ids['old']}", headers=headers).json()["links"]
+        assert http.get(f"/v1/jobs/{ids['new']}/result", headers=headers).status_code == 200
+        listed = http.get("/v1/sites/r/changes", headers=headers).json()
+        assert {c["job"] for c in listed} == {ids["old"], ids["new"]}, listed

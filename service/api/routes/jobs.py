@@ -20,6 +20,7 @@ from service.api.responses import stored_file
 from service.api.schemas import JobPublic
 from service.db import crud
 from service.db.models import Job
+from service.gc import RESULT_EXPIRED
 from service.jobs.queue import cancel, retry
 from service.security import sign, verify
 
@@ -112,6 +113,12 @@ def _require_result(job: Job) -> str:
             409, "job-not-finished" if job.state in ("queued", "running") else "job-has-no-result", detail
         )
     if not job.result_location:
+        expired = (job.summary or {}).get(RESULT_EXPIRED)
+        if expired:
+            raise ApiError(410, "result-expired",
+                           f"job {job.public_id}'s change result was deleted on {expired} by the server's "
+                           "retention rule (SCAR3D_JOB_RESULTS_DAYS); the job's summary, its change objects "
+                           "(GET /v1/sites/{site}/changes) and its version remain")  # fmt: skip
         raise ApiError(404, "job-has-no-result", f"a {job.kind} job has no change result; see its version")
     return job.result_location
 
