@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -116,8 +117,16 @@ class DetectConfig:
     """Pixels of M within this distance of a removal mask are not additions."""
     direction: str = "depth"
     """How a region's direction is decided: 'depth' (ours: in the baseline render, is the changed
-    area nearer than its surroundings, i.e. an object that is gone?) or 'retention' (the paper's
-    retention rate after pruning)."""
+    area nearer than its surroundings, i.e. an object that is gone?), 'contrast' (ours: does the
+    changed area stand out from its surroundings more in the baseline render, an object that is
+    gone, or in the photo, one that was added?) or 'retention' (the paper's retention rate after
+    pruning)."""
+    contrast_gap: int = 2
+    """'contrast': pixels between a mask component and the ring around it (`ring_width` wide) whose
+    colour it is compared with; masked pixels are left out of the ring."""
+    contrast_floor: float = 0.02
+    """'contrast': the contrast of a component is |mean colour inside - mean colour of the ring| /
+    (the ring's colour spread + this), in the render and in the photo (colour units)."""
     depth_step: float = 0.03
     """'depth': a region is a removal when, in the median view, its pixels render nearer than a
     ring around them by more than this fraction of the ring's depth."""
@@ -297,15 +306,18 @@ def detect_changes(
     seconds["pruning"] = time.perf_counter() - t0
     report("masks", 0.8)
     t0 = time.perf_counter()
-    if cfg.direction not in ("depth", "retention"):
-        raise ValueError(f"unknown direction cue {cfg.direction!r}: use 'depth' or 'retention'")
+    if cfg.direction not in DIRECTIONS:
+        raise ValueError(f"unknown direction cue {cfg.direction!r}: use one of {', '.join(DIRECTIONS)}")
     shares = _region_shares(model, results, regions, cfg)
     components = [label(m) for m in masks]
+    photos = [photo.float() for _, photo in views]
     if cfg.direction == "depth":
         _direction_by_depth(components, depths, shares, regions, cfg)
+    elif cfg.direction == "contrast":
+        _direction_by_contrast(components, masks, photos, renders, shares, regions, cfg)
     objects = _masks(results, masks, components, shares, regions, cfg)
     if cfg.stage == "full" and cfg.hull_additions:
-        objects += _hull_additions(results, masks, components, depths, objects, cfg)
+        objects += _hull_additions(results, masks, components, depths, photos, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
     if segmenter is not None:
         from scar3d_core.detect.validate import ValidateConfig, validate
@@ -389,6 +401,32 @@ def _region_shares(model: GaussianModel, results: list[ViewResult], regions: lis
     return [render_values(model, view.camera, values, cfg.raster)[0] for view in results]
 
 
+DIRECTIONS = ("depth", "contrast", "retention")
+
+
+def _region_areas(components: list[tuple[Tensor, int]], shares: list[Tensor], regions: list[Region],
+                  cfg: DetectConfig, area: str) -> list[list[tuple[int, Tensor]]]:  # fmt: skip
+    """Per view, the (region index, [H, W] bool area) pairs a direction cue looks at: 'component',
+    each component of M some region supports, for the region that renders most of it; 'footprint',
+    where each region's selected Gaussians render at least `mask_share` of the pixel."""
+    if area not in ("component", "footprint"):
+        raise ValueError(f"unknown depth area {area!r}: use 'component' or 'footprint'")
+    out = []
+    for (labels, count), all_shares in zip(components, shares, strict=True):
+        share = all_shares[..., : len(regions)]  # selected Gaussians of each region
+        if area == "footprint":
+            areas = [(r, share[..., r] >= cfg.mask_share) for r in range(len(regions))]
+        else:
+            areas = []
+            for c in range(1, count + 1):
+                comp = labels == c
+                support = share[comp].mean(0)
+                if float(support.max()) >= cfg.component_support:
+                    areas.append((int(torch.argmax(support)), comp))
+        out.append([(r, comp) for r, comp in areas if bool(comp.any())])
+    return out
+
+
 def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tensor], shares: list[Tensor],
                         regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
     """Relabel regions: a removed object rendered in the baseline stands in front of its surroundings;
@@ -396,22 +434,10 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
     if not regions:
         return
     steps: list[list[float]] = [[] for _ in regions]
-    if cfg.depth_area not in ("component", "footprint"):
-        raise ValueError(f"unknown depth area {cfg.depth_area!r}: use 'component' or 'footprint'")
-    for (labels, count), depth, all_shares in zip(components, depths, shares, strict=True):
-        share = all_shares[..., : len(regions)]  # selected Gaussians of each region
-        if cfg.depth_area == "footprint":
-            areas = [(r, share[..., r] >= cfg.mask_share) for r in range(len(regions))]
-        else:  # each supported component, for the region that renders most of it
-            areas = []
-            for c in range(1, count + 1):
-                comp = labels == c
-                support = share[comp].mean(0)
-                if float(support.max()) >= cfg.component_support:
-                    areas.append((int(torch.argmax(support)), comp))
+    for areas, depth in zip(
+        _region_areas(components, shares, regions, cfg, cfg.depth_area), depths, strict=True
+    ):
         for best, comp in areas:
-            if not bool(comp.any()):
-                continue
             inside, around = depth[comp], depth[ring(comp, cfg.ring_width)]
             inside, around = inside[inside > 0], around[around > 0]
             if len(inside) and len(around):
@@ -422,6 +448,52 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
         if values_r:
             step = float(torch.tensor(values_r).median())
             region.label = REMOVAL if step > cfg.depth_step else ADDITION
+
+
+def contrast_gone(
+    comp: Tensor, mask: Tensor, photo: Tensor, render: Tensor, cfg: DetectConfig
+) -> float | None:
+    """log(render contrast / photo contrast) of a mask component ([H, W] bool; mask [H, W] bool, the
+    view's whole M; photo, render [H, W, 3]): > 0 when the area stands out more in the baseline
+    render (an object that is gone), < 0 when in the photo (one that was added); None without a ring.
+
+    The contrast of an image there is |mean inside - mean of the ring| / (spread of the ring +
+    `contrast_floor`), colours as they are: an object differs from the surface around it, and the
+    surface continues under where it was."""
+    around = ring(dilate(comp, cfg.contrast_gap), cfg.ring_width) & ~mask
+    if not bool(around.any()):
+        return None
+
+    def contrast(image: Tensor) -> float:
+        ring_colours = image[around]
+        step = (image[comp].mean(0) - ring_colours.mean(0)).norm()
+        return float(step / (ring_colours.std(0, correction=0).norm() + cfg.contrast_floor))
+
+    return math.log((contrast(render) + EPS_CONTRAST) / (contrast(photo) + EPS_CONTRAST))
+
+
+EPS_CONTRAST = 1e-6
+"""Keeps the log of `contrast_gone` finite where both images are flat."""
+
+
+def _direction_by_contrast(components: list[tuple[Tensor, int]], masks: list[Tensor], photos: list[Tensor],
+                           renders: list[Tensor], shares: list[Tensor], regions: list[Region],
+                           cfg: DetectConfig) -> None:  # fmt: skip
+    """Relabel regions: a removed object stands out from its surroundings in the baseline render, not
+    in the photo; an added one in the photo, not in the render (median of `contrast_gone` over the
+    region's components in every view)."""
+    if not regions:
+        return
+    votes: list[list[float]] = [[] for _ in regions]
+    areas_per_view = _region_areas(components, shares, regions, cfg, "component")
+    for areas, mask, photo, render in zip(areas_per_view, masks, photos, renders, strict=True):
+        for best, comp in areas:
+            gone = contrast_gone(comp, mask, photo, render, cfg)
+            if gone is not None:
+                votes[best].append(gone)
+    for region, values in zip(regions, votes, strict=True):
+        if values:
+            region.label = REMOVAL if float(torch.tensor(values).median()) > 0 else ADDITION
 
 
 def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
@@ -488,10 +560,12 @@ def _hull_additions(
     masks: list[Tensor],
     components: list[tuple[Tensor, int]],
     depths: list[Tensor],
+    photos: list[Tensor],
     objects: list[ChangeObject],
     cfg: DetectConfig,
 ) -> list[ChangeObject]:
-    """Additions found by multi-view consistency among the components of M no region took."""
+    """Additions found by multi-view consistency among the components of M no region took (photos:
+    per view [H, W, 3]; the 'contrast' direction cue reads them)."""
     accepted: list[tuple[int, Tensor, Tensor, bool]] = []  # (view, component mask, hull points, removal?)
     s = cfg.hull_stride
     for k, (view, (labels, count), depth) in enumerate(zip(results, components, depths, strict=True)):
@@ -518,11 +592,15 @@ def _hull_additions(
             z = view.camera.project(best)[1]
             if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen
                     and float(z.median()) < surface * (1 - cfg.depth_step)):  # fmt: skip
-                inside = depth[comp]
-                inside = inside[inside > 0]
-                # The depth cue decides the direction: an object the baseline still renders stands in
-                # front of its surroundings (a removal); behind an added one it shows the background.
-                gone = len(inside) > 0 and (surface - float(inside.median())) / surface > cfg.depth_step
+                if cfg.direction == "contrast":
+                    vote = contrast_gone(comp, masks[k], photos[k], view.render, cfg)
+                    gone = vote is not None and vote > 0
+                else:
+                    inside = depth[comp]
+                    inside = inside[inside > 0]
+                    # The depth cue: an object the baseline still renders stands in front of its
+                    # surroundings (a removal); behind an added one it shows the background.
+                    gone = len(inside) > 0 and (surface - float(inside.median())) / surface > cfg.depth_step
                 accepted.append((k, comp, best, gone))
     if not accepted:
         return []

@@ -115,15 +115,16 @@ def test_share_voting_selects_the_masked_object_and_pruning_keeps_it() -> None:
         aggregate_votes(traces, VotingConfig(weighting="magic"))
 
 
-@pytest.mark.parametrize("depth_area", ["component", "footprint"])
-def test_detection_labels_a_removal_and_an_addition(depth_area: str) -> None:
+@pytest.mark.parametrize(("direction", "depth_area"), [("depth", "component"), ("depth", "footprint"),
+                                                       ("contrast", "component")])  # fmt: skip
+def test_detection_labels_a_removal_and_an_addition(direction: str, depth_area: str) -> None:
     cam, room, obj = _scene_with_object()
     cams = _views(cam)
     with_obj = GaussianModel.cat([room, obj])
     with torch.no_grad():
         photos_removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
         photos_added = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
-    cfg = DetectConfig(depth_area=depth_area)
+    cfg = DetectConfig(direction=direction, depth_area=depth_area)
     removal = detect_changes(with_obj, list(zip(cams, photos_removed, strict=True)), cfg)
     addition = detect_changes(room, list(zip(cams, photos_added, strict=True)), cfg)
     assert removal.objects and all(o.label == "removal" for o in removal.objects), [
@@ -250,3 +251,24 @@ def test_a_change_seen_in_one_view_only_is_dropped() -> None:
     assert one.objects and all(o.views == [first.name] for o in one.objects), one.objects
     two = detect_changes(with_obj, views, DetectConfig(min_views=2))
     assert not two.objects and all(not bool(v.change.any()) for v in two.views)
+
+
+def test_contrast_says_which_image_holds_the_object() -> None:
+    from scar3d_core.detect.detect import contrast_gone
+
+    gen = torch.Generator().manual_seed(0)
+    surface = 0.4 + 0.05 * torch.rand(40, 40, 3, generator=gen)  # a textured wall
+    with_object = surface.clone()
+    with_object[15:25, 15:25] = torch.tensor([0.9, 0.2, 0.6])
+    comp = torch.zeros(40, 40, dtype=torch.bool)
+    comp[14:26, 14:26] = True  # the mask is a little wider than the object
+    cfg = DetectConfig(direction="contrast")
+    gone = contrast_gone(comp, comp, photo=surface, render=with_object, cfg=cfg)
+    added = contrast_gone(comp, comp, photo=with_object, render=surface, cfg=cfg)
+    assert gone is not None and gone > 1.0  # removal: the render holds the object
+    assert added is not None and added < -1.0
+    everything = torch.ones(40, 40, dtype=torch.bool)  # no unmasked ring: no vote
+    assert contrast_gone(comp, everything, surface, with_object, cfg) is None
+    with pytest.raises(ValueError, match="unknown direction cue"):
+        cam, room, _ = _scene_with_object()
+        detect_changes(room, [(cam, torch.zeros(cam.height, cam.width, 3))], DetectConfig(direction="magic"))
