@@ -1,7 +1,7 @@
 """Retention and garbage collection of scene versions (`scar3d gc`, and on a schedule in the
 service): versions a site's policy does not keep are deleted, then every stored chunk no kept
 version uses is deleted. With `results_days` > 0 the stored change results of jobs that finished
-longer ago are deleted too (masks, renders, the recording, the fold's SIFT features: ~5 MB per
+longer ago are deleted too (masks, renders, the recording, the fold's SIFT features: ~10 MB per
 batch of 8 photos); the job row keeps its summary, so the site's change history still lists them.
 
 Safe while jobs run: the latest version (the base of every queued job), the base version of every
