@@ -119,14 +119,22 @@ class DetectConfig:
     """How a region's direction is decided: 'depth' (ours: in the baseline render, is the changed
     area nearer than its surroundings, i.e. an object that is gone?), 'contrast' (ours: does the
     changed area stand out from its surroundings more in the baseline render, an object that is
-    gone, or in the photo, one that was added?) or 'retention' (the paper's retention rate after
-    pruning)."""
+    gone, or in the photo, one that was added?), 'contrast+depth' (both, `depth_weight`) or
+    'retention' (the paper's retention rate after pruning). Measured 2026-12-17 (docs/detection.md):
+    objects labelled right on the standard suite, depth 0.71 / contrast 0.89 of 28; changed pixels
+    labelled right on the path-traced dev scene, depth 0.95 / contrast 0.45 / contrast+depth 0.62
+    (a removal uncovering clutter contrasts more in the photo), so 'depth' stays the default."""
     contrast_gap: int = 2
     """'contrast': pixels between a mask component and the ring around it (`ring_width` wide) whose
     colour it is compared with; masked pixels are left out of the ring."""
     contrast_floor: float = 0.02
     """'contrast': the contrast of a component is |mean colour inside - mean colour of the ring| /
     (the ring's colour spread + this), in the render and in the photo (colour units)."""
+    depth_weight: float = 5.0
+    """'contrast+depth': a component's vote is log(render contrast / photo contrast) + this x (its
+    depth step - `depth_step`); removal when the region's median vote is > 0. A removed object that
+    uncovers a cluttered background contrasts more in the photo, but it renders far nearer than its
+    surroundings (steps of 0.2-0.7 on the path-traced dev scene)."""
     depth_step: float = 0.03
     """'depth': a region is a removal when, in the median view, its pixels render nearer than a
     ring around them by more than this fraction of the ring's depth."""
@@ -313,8 +321,8 @@ def detect_changes(
     photos = [photo.float() for _, photo in views]
     if cfg.direction == "depth":
         _direction_by_depth(components, depths, shares, regions, cfg)
-    elif cfg.direction == "contrast":
-        _direction_by_contrast(components, masks, photos, renders, shares, regions, cfg)
+    elif cfg.direction in ("contrast", "contrast+depth"):
+        _direction_by_contrast(components, masks, photos, renders, depths, shares, regions, cfg)
     objects = _masks(results, masks, components, shares, regions, cfg)
     if cfg.stage == "full" and cfg.hull_additions:
         objects += _hull_additions(results, masks, components, depths, photos, objects, cfg)
@@ -401,7 +409,7 @@ def _region_shares(model: GaussianModel, results: list[ViewResult], regions: lis
     return [render_values(model, view.camera, values, cfg.raster)[0] for view in results]
 
 
-DIRECTIONS = ("depth", "contrast", "retention")
+DIRECTIONS = ("depth", "contrast", "contrast+depth", "retention")
 
 
 def _region_areas(components: list[tuple[Tensor, int]], shares: list[Tensor], regions: list[Region],
@@ -438,16 +446,36 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
         _region_areas(components, shares, regions, cfg, cfg.depth_area), depths, strict=True
     ):
         for best, comp in areas:
-            inside, around = depth[comp], depth[ring(comp, cfg.ring_width)]
-            inside, around = inside[inside > 0], around[around > 0]
-            if len(inside) and len(around):
-                ring_depth = float(around.median())
-                near = float(torch.quantile(inside, cfg.depth_quantile))
-                steps[best].append((ring_depth - near) / ring_depth)
+            step = depth_step(comp, depth, cfg)
+            if step is not None:
+                steps[best].append(step)
     for region, values_r in zip(regions, steps, strict=True):
         if values_r:
             step = float(torch.tensor(values_r).median())
             region.label = REMOVAL if step > cfg.depth_step else ADDITION
+
+
+def depth_step(comp: Tensor, depth: Tensor, cfg: DetectConfig) -> float | None:
+    """(ring depth - near depth) / ring depth of a component ([H, W] bool) in the baseline depth
+    [H, W] (0: none): the median over a ring `ring_width` wide, the `depth_quantile` inside. > 0 when
+    the component renders nearer than its surroundings; None without depths."""
+    inside, around = depth[comp], depth[ring(comp, cfg.ring_width)]
+    inside, around = inside[inside > 0], around[around > 0]
+    if not len(inside) or not len(around):
+        return None
+    ring_depth = float(around.median())
+    return (ring_depth - float(torch.quantile(inside, cfg.depth_quantile))) / ring_depth
+
+
+def direction_vote(comp: Tensor, mask: Tensor, photo: Tensor, render: Tensor, depth: Tensor,
+                   cfg: DetectConfig) -> float | None:  # fmt: skip
+    """A component's vote for removal (> 0) or addition (< 0) under 'contrast' or 'contrast+depth'
+    (`contrast_gone`, plus `depth_weight` x (`depth_step` - `cfg.depth_step`))."""
+    vote = contrast_gone(comp, mask, photo, render, cfg)
+    if vote is None or cfg.direction != "contrast+depth":
+        return vote
+    step = depth_step(comp, depth, cfg)
+    return vote if step is None else vote + cfg.depth_weight * (step - cfg.depth_step)
 
 
 def contrast_gone(
@@ -477,18 +505,18 @@ EPS_CONTRAST = 1e-6
 
 
 def _direction_by_contrast(components: list[tuple[Tensor, int]], masks: list[Tensor], photos: list[Tensor],
-                           renders: list[Tensor], shares: list[Tensor], regions: list[Region],
-                           cfg: DetectConfig) -> None:  # fmt: skip
+                           renders: list[Tensor], depths: list[Tensor], shares: list[Tensor],
+                           regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
     """Relabel regions: a removed object stands out from its surroundings in the baseline render, not
-    in the photo; an added one in the photo, not in the render (median of `contrast_gone` over the
+    in the photo; an added one in the photo, not in the render (median of `direction_vote` over the
     region's components in every view)."""
     if not regions:
         return
     votes: list[list[float]] = [[] for _ in regions]
     areas_per_view = _region_areas(components, shares, regions, cfg, "component")
-    for areas, mask, photo, render in zip(areas_per_view, masks, photos, renders, strict=True):
+    for areas, mask, photo, render, depth in zip(areas_per_view, masks, photos, renders, depths, strict=True):
         for best, comp in areas:
-            gone = contrast_gone(comp, mask, photo, render, cfg)
+            gone = direction_vote(comp, mask, photo, render, depth, cfg)
             if gone is not None:
                 votes[best].append(gone)
     for region, values in zip(regions, votes, strict=True):
@@ -592,8 +620,8 @@ def _hull_additions(
             z = view.camera.project(best)[1]
             if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen
                     and float(z.median()) < surface * (1 - cfg.depth_step)):  # fmt: skip
-                if cfg.direction == "contrast":
-                    vote = contrast_gone(comp, masks[k], photos[k], view.render, cfg)
+                if cfg.direction in ("contrast", "contrast+depth"):
+                    vote = direction_vote(comp, masks[k], photos[k], view.render, depth, cfg)
                     gone = vote is not None and vote > 0
                 else:
                     inside = depth[comp]

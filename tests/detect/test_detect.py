@@ -115,8 +115,15 @@ def test_share_voting_selects_the_masked_object_and_pruning_keeps_it() -> None:
         aggregate_votes(traces, VotingConfig(weighting="magic"))
 
 
-@pytest.mark.parametrize(("direction", "depth_area"), [("depth", "component"), ("depth", "footprint"),
-                                                       ("contrast", "component")])  # fmt: skip
+CUES = [
+    ("depth", "component"),
+    ("depth", "footprint"),
+    ("contrast", "component"),
+    ("contrast+depth", "component"),
+]
+
+
+@pytest.mark.parametrize(("direction", "depth_area"), CUES)
 def test_detection_labels_a_removal_and_an_addition(direction: str, depth_area: str) -> None:
     cam, room, obj = _scene_with_object()
     cams = _views(cam)
