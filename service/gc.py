@@ -155,7 +155,9 @@ def collect_site(factory: sessionmaker[Session], storage: Storage, site_name: st
     if results_days > 0:
         _expire_results(factory, storage, site_id, now - timedelta(days=results_days), now, dry_run, report)
     log.info(log_event("gc_done", site=site_name, deleted_versions=len(report.deleted_versions),
-                       deleted_chunks=report.deleted_chunks, freed_bytes=report.freed_bytes))  # fmt: skip
+                       deleted_chunks=report.deleted_chunks, freed_bytes=report.freed_bytes,
+                       expired_results=len(report.expired_results),
+                       expired_bytes=report.expired_bytes))  # fmt: skip
     return report
 
 

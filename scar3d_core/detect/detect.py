@@ -113,6 +113,12 @@ class DetectConfig:
     min_views: int = 2
     """A change object must own pixels in at least this many views of the batch (fewer when the
     batch is smaller); single-view evidence is a render artefact more often than a change."""
+    min_view_angle: float = 25.0
+    """Degrees: for `min_views`, views whose rays to a change object's centre differ by less than
+    this count as one viewpoint (0: every view counts); when the whole batch gives fewer viewpoints
+    of the object than `min_views`, that many suffice. A render artefact is seen from nearly the same
+    place (room0's control batch: 5 objects from view pairs 7-9 degrees apart, none at 25); every
+    changed object of the standard suite is seen from >= 2 viewpoints 25 degrees apart."""
     removal_margin: int = 2
     """Pixels of M within this distance of a removal mask are not additions."""
     direction: str = "depth"
@@ -533,13 +539,44 @@ def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tupl
     a render artefact from one."""
     n_regions = len(regions)
     active = list(range(n_regions))
+    cameras = {view.name: view.camera for view in results}
     while True:
         objects, seen = _fill_masks(results, masks, components, shares, regions, active, cfg)
-        need = min(cfg.min_views, len(results))
-        weak = [r for r in active if len(seen[regions[r].id]) < need]
+        weak = [
+            r for r in active if _too_few_views(_box_centre(regions[r]), seen[regions[r].id], cameras, cfg)
+        ]
         if not weak:
             return objects
         active = [r for r in active if r not in weak]
+
+
+def _box_centre(region: Region) -> Tensor:
+    """The centre [3] of a region's box."""
+    return (
+        torch.tensor(region.box_min, dtype=torch.float64) + torch.tensor(region.box_max, dtype=torch.float64)
+    ) / 2
+
+
+def viewpoints(centre: Tensor, cameras: list[Camera], min_angle_deg: float) -> int:
+    """How many distinct viewpoints `cameras` give of a point [3]: a camera whose ray to the point
+    is within `min_angle_deg` of an earlier counted one adds none (0: every camera counts)."""
+    if min_angle_deg <= 0:
+        return len(cameras)
+    rays: list[Tensor] = []
+    limit = math.cos(math.radians(min_angle_deg))
+    for cam in cameras:
+        ray = centre - cam.center.to(torch.float64)
+        ray = ray / ray.norm().clamp_min(1e-12)
+        if all(float(ray @ other) < limit for other in rays):
+            rays.append(ray)
+    return len(rays)
+
+
+def _too_few_views(centre: Tensor, names: list[str], cameras: dict[str, Camera], cfg: DetectConfig) -> bool:
+    """Whether a change object at `centre` seen in the views `names` has fewer than `min_views`
+    viewpoints (`min_view_angle`), or than the whole batch gives of it when that is fewer."""
+    need = min(cfg.min_views, viewpoints(centre, list(cameras.values()), cfg.min_view_angle))
+    return viewpoints(centre, [cameras[n] for n in names], cfg.min_view_angle) < need
 
 
 def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
@@ -642,9 +679,11 @@ def _hull_additions(
     for g in torch.unique(groups).tolist():
         parts = sorted(set(part_of[groups == g].tolist()))
         views = sorted({accepted[i][0] for i in parts})
-        if len(views) < min(cfg.min_views, len(results)):
-            continue
         member = points[groups == g]
+        centre = (member.min(0).values + member.max(0).values).double() / 2
+        cameras = {view.name: view.camera for view in results}
+        if _too_few_views(centre, [results[k].name for k in views], cameras, cfg):
+            continue
         removal_px = sum(int(accepted[i][1].sum()) for i in parts if accepted[i][3])
         total_px = sum(int(accepted[i][1].sum()) for i in parts)
         kind = REMOVAL if 2 * removal_px > total_px else ADDITION

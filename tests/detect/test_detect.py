@@ -279,3 +279,15 @@ def test_contrast_says_which_image_holds_the_object() -> None:
     with pytest.raises(ValueError, match="unknown direction cue"):
         cam, room, _ = _scene_with_object()
         detect_changes(room, [(cam, torch.zeros(cam.height, cam.width, 3))], DetectConfig(direction="magic"))
+
+
+def test_viewpoints_count_near_duplicate_cameras_once() -> None:
+    from scar3d_core.detect.detect import viewpoints
+
+    cam, _, _ = _scene_with_object()
+    cams = _views(cam)  # on a circle around the target, 8 degrees apart as seen from it
+    target = (cam.world_from_cam.double() @ torch.tensor([0.0, 0.0, 2.0, 1.0], dtype=torch.float64))[:3]
+    assert viewpoints(target, cams, 0.0) == 4 and viewpoints(target, cams, 5.0) == 4
+    assert viewpoints(target, cams, 10.0) == 2  # -12 and +4 degrees; -4 and +12 are within 10 of them
+    assert viewpoints(target, cams[:2], 10.0) == 1
+    assert viewpoints(target, cams, 30.0) == 1
