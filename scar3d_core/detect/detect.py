@@ -113,12 +113,14 @@ class DetectConfig:
     min_views: int = 2
     """A change object must own pixels in at least this many views of the batch (fewer when the
     batch is smaller); single-view evidence is a render artefact more often than a change."""
-    min_view_angle: float = 25.0
+    min_view_angle: float = 0.0
     """Degrees: for `min_views`, views whose rays to a change object's centre differ by less than
-    this count as one viewpoint (0: every view counts); when the whole batch gives fewer viewpoints
-    of the object than `min_views`, that many suffice. A render artefact is seen from nearly the same
-    place (room0's control batch: 5 objects from view pairs 7-9 degrees apart, none at 25); every
-    changed object of the standard suite is seen from >= 2 viewpoints 25 degrees apart."""
+    this count as one viewpoint (0, the default: every view counts); when the whole batch gives
+    fewer viewpoints of the object than `min_views`, that many suffice. A render artefact is seen
+    from nearly the same place: at 25, room0's control batch goes from 5 objects to none and the
+    standard suite's F1 from 0.434 to 0.449. Not the default: in a batch from a narrow arc (the
+    toy scenes of tests/detect/test_detect.py, 4 views within 24 degrees) the fallback lets a
+    one-view artefact through (docs/detection.md)."""
     removal_margin: int = 2
     """Pixels of M within this distance of a removal mask are not additions."""
     direction: str = "depth"
