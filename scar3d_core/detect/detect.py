@@ -486,6 +486,10 @@ def direction_vote(comp: Tensor, mask: Tensor, photo: Tensor, render: Tensor, de
     return vote if step is None else vote + cfg.depth_weight * (step - cfg.depth_step)
 
 
+EPS_CONTRAST = 1e-6
+"""Keeps the log of `contrast_gone` finite where both images are flat."""
+
+
 def contrast_gone(
     comp: Tensor, mask: Tensor, photo: Tensor, render: Tensor, cfg: DetectConfig
 ) -> float | None:
@@ -506,10 +510,6 @@ def contrast_gone(
         return float(step / (ring_colours.std(0, correction=0).norm() + cfg.contrast_floor))
 
     return math.log((contrast(render) + EPS_CONTRAST) / (contrast(photo) + EPS_CONTRAST))
-
-
-EPS_CONTRAST = 1e-6
-"""Keeps the log of `contrast_gone` finite where both images are flat."""
 
 
 def _direction_by_contrast(components: list[tuple[Tensor, int]], masks: list[Tensor], photos: list[Tensor],
@@ -677,13 +677,13 @@ def _hull_additions(
     sizes = torch.tensor([len(p) for _, _, p, _ in accepted])
     part_of = torch.repeat_interleave(torch.arange(len(accepted)), sizes)
     next_id = max([o.id for o in objects], default=-1) + 1
+    cameras = {view.name: view.camera for view in results}
     found = []
     for g in torch.unique(groups).tolist():
         parts = sorted(set(part_of[groups == g].tolist()))
         views = sorted({accepted[i][0] for i in parts})
         member = points[groups == g]
         centre = (member.min(0).values + member.max(0).values).double() / 2
-        cameras = {view.name: view.camera for view in results}
         if _too_few_views(centre, [results[k].name for k in views], cameras, cfg):
             continue
         removal_px = sum(int(accepted[i][1].sum()) for i in parts if accepted[i][3])
