@@ -113,14 +113,13 @@ class DetectConfig:
     min_views: int = 2
     """A change object must own pixels in at least this many views of the batch (fewer when the
     batch is smaller); single-view evidence is a render artefact more often than a change."""
-    min_view_angle: float = 0.0
+    min_view_angle: float = 25.0
     """Degrees: for `min_views`, views whose rays to a change object's centre differ by less than
-    this count as one viewpoint (0, the default: every view counts); when the whole batch gives
-    fewer viewpoints of the object than `min_views`, that many suffice. A render artefact is seen
+    this count as one viewpoint (0: every view counts). The object needs `min_views` views as
+    before and, when the whole batch gives that many viewpoints of it, as many viewpoints; a batch
+    from a narrow arc (4 views within 24 degrees) still needs two views. A render artefact is seen
     from nearly the same place: at 25, room0's control batch goes from 5 objects to none and the
-    standard suite's F1 from 0.434 to 0.449. Not the default: in a batch from a narrow arc (the
-    toy scenes of tests/detect/test_detect.py, 4 views within 24 degrees) the fallback lets a
-    one-view artefact through (docs/detection.md)."""
+    standard suite's F1 from 0.434 to 0.449 (docs/detection.md)."""
     removal_margin: int = 2
     """Pixels of M within this distance of a removal mask are not additions."""
     direction: str = "depth"
@@ -575,10 +574,15 @@ def viewpoints(centre: Tensor, cameras: list[Camera], min_angle_deg: float) -> i
 
 
 def _too_few_views(centre: Tensor, names: list[str], cameras: dict[str, Camera], cfg: DetectConfig) -> bool:
-    """Whether a change object at `centre` seen in the views `names` has fewer than `min_views`
-    viewpoints (`min_view_angle`), or than the whole batch gives of it when that is fewer."""
+    """Whether a change object at `centre` seen in the views `names` is too thinly seen: in fewer
+    than `min_views` views (or than the batch has), or from fewer than `min_views` distinct
+    viewpoints (`min_view_angle`) when the whole batch gives that many of it. Both must hold, so a
+    batch from a narrow arc still needs two views, and one with spread views needs two places."""
+    views = [cameras[n] for n in names]
+    if len(views) < min(cfg.min_views, len(cameras)):
+        return True
     need = min(cfg.min_views, viewpoints(centre, list(cameras.values()), cfg.min_view_angle))
-    return viewpoints(centre, [cameras[n] for n in names], cfg.min_view_angle) < need
+    return viewpoints(centre, views, cfg.min_view_angle) < need
 
 
 def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],

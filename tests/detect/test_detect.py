@@ -291,3 +291,22 @@ def test_viewpoints_count_near_duplicate_cameras_once() -> None:
     assert viewpoints(target, cams, 10.0) == 2  # -12 and +4 degrees; -4 and +12 are within 10 of them
     assert viewpoints(target, cams[:2], 10.0) == 1
     assert viewpoints(target, cams, 30.0) == 1
+
+
+def test_too_few_views_needs_two_views_and_two_viewpoints_where_the_batch_has_them() -> None:
+    from scar3d_core.detect.detect import _too_few_views
+
+    cam, _, _ = _scene_with_object()
+    arc = _views(cam)  # 4 views within 24 degrees: one viewpoint at 30
+    target = (cam.world_from_cam.double() @ torch.tensor([0.0, 0.0, 2.0, 1.0], dtype=torch.float64))[:3]
+    cfg = DetectConfig(min_views=2, min_view_angle=30.0)
+    narrow = {c.name: c for c in arc}
+    assert _too_few_views(target, ["v0.png"], narrow, cfg)  # one view: an artefact, even from a narrow arc
+    assert not _too_few_views(target, ["v0.png", "v1.png"], narrow, cfg)
+    # A batch with a second place to look from: two near-duplicate views no longer suffice.
+    side = target + torch.tensor([3.0, 0.0, 0.0], dtype=torch.float64)
+    far = look_at(side, target, -cam.rotation.double()[1])
+    spread = {**narrow, "far.png": replace(cam, name="far.png", cam_from_world=far)}
+    assert _too_few_views(target, ["v0.png", "v1.png"], spread, cfg)
+    assert not _too_few_views(target, ["v0.png", "far.png"], spread, cfg)
+    assert not _too_few_views(target, ["v0.png"], {"v0.png": arc[0]}, cfg)  # a one-view batch needs one
