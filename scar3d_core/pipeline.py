@@ -360,7 +360,7 @@ def detect_batch(
     if rec.enabled:
         report("detect: writing the rerun recording", 1.0)
         write_recording(path / "recording.rrd", bundle.model, bundle.cameras, detection, photo_of,
-                        recording_id or path.name, rec)  # fmt: skip
+                        recording_id or path.name, rec, targets=target_views)  # fmt: skip
     return regs, detection, path
 
 

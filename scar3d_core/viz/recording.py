@@ -1,6 +1,8 @@
 """A batch job as a rerun recording: the baseline's cameras and Gaussians, each new photo with its
 registered camera, the baseline render there, the change masks as segmentation images (addition,
-removal) and the change objects as 3D boxes. Open it with `rerun recording.rrd` or the web viewer."""
+removal), the change objects as 3D boxes and, when the batch asked for them, the extra target
+cameras with their baseline render and masks (`world/targets/`). Open it with `rerun
+recording.rrd` or the web viewer."""
 
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ import torch
 from torch import Tensor
 
 from scar3d_core.detect.detect import DetectionResult
+from scar3d_core.detect.targets import TargetMasks
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
 
@@ -68,8 +71,10 @@ def write_recording(
     photos: dict[str, Tensor],  # name -> [H, W, 3]
     recording_id: str,
     config: RecordingConfig | None = None,
+    targets: list[TargetMasks] | None = None,
 ) -> Path:
-    """Write the recording of one batch to `path` (entities under `world/`)."""
+    """Write the recording of one batch to `path` (entities under `world/`; the target cameras'
+    masks under `world/targets/<name>`)."""
     import rerun as rr
 
     cfg = config or RecordingConfig()
@@ -96,6 +101,12 @@ def write_recording(
             rec.log(f"{base}/photo", rr.Image(_rgb8(photos[view.name])), static=True)
         rec.log(f"{base}/render", rr.Image(_rgb8(view.render)), static=True)
         rec.log(f"{base}/changes", rr.SegmentationImage(_label_map(view.addition, view.removal)), static=True)
+    for target in targets or []:
+        base = f"world/targets/{Path(target.name).stem}"
+        _log_camera(rec, base, target.camera)
+        rec.log(f"{base}/render", rr.Image(_rgb8(target.render)), static=True)
+        rec.log(f"{base}/changes", rr.SegmentationImage(_label_map(target.addition, target.removal)),
+                static=True)  # fmt: skip
     if detection.objects:
         mins = np.array([o.box_min for o in detection.objects])
         sizes = np.array([o.box_max for o in detection.objects]) - mins

@@ -11,6 +11,7 @@ from pathlib import Path
 import torch
 
 from scar3d_core.detect.detect import ChangeObject, DetectionResult, ViewResult
+from scar3d_core.detect.targets import TargetMasks
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.random_scene import default_camera, surface_scene
 from scar3d_core.viz import RecordingConfig, write_recording
@@ -51,11 +52,20 @@ def test_a_recording_holds_cameras_gaussians_photos_masks_and_boxes(tmp_path: Pa
     )
     photos = {"post_0000.png": torch.rand(h, w, 3)}
     config = RecordingConfig(max_gaussians=200)
-    path = write_recording(tmp_path / "recording.rrd", model, baseline, detection, photos, "job-1", config)
+    target = TargetMasks(
+        "dash.png", camera, addition, removal, torch.full((h, w), -1), torch.rand(h, w, 3), []
+    )
+    path = write_recording(tmp_path / "recording.rrd", model, baseline, detection, photos, "job-1", config,
+                           targets=[target])  # fmt: skip
     entities, archetypes = _entities(path)
     assert {"/world", "/world/gaussians", "/world/baseline/pre_0000", "/world/post/post_0000",
             "/world/post/post_0000/photo", "/world/post/post_0000/render", "/world/post/post_0000/changes",
-            "/world/objects"} <= entities, entities  # fmt: skip
+            "/world/objects", "/world/targets/dash", "/world/targets/dash/render",
+            "/world/targets/dash/changes"} <= entities, entities  # fmt: skip
+    without = _entities(
+        write_recording(tmp_path / "plain.rrd", model, baseline, detection, photos, "job-2", config)
+    )[0]
+    assert not any(e.startswith("/world/targets") for e in without)
     assert {
         "AnnotationContext",
         "SegmentationImage",
