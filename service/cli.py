@@ -188,6 +188,11 @@ def gc(
                 f"; {verb} the change results of {len(r.expired_results)} jobs ({r.expired_bytes} bytes)"
                 if r.expired_results
                 else ""
+            )
+            + (
+                f"; {verb} {r.stale_attempts} stale attempt folders ({r.stale_attempt_bytes} bytes)"
+                if r.stale_attempts
+                else ""
             )  # fmt: skip
         )
 

@@ -114,6 +114,10 @@ class GcReport:
     """Public ids of the jobs whose stored change results were deleted (`results_days`)."""
     expired_bytes: int = 0
     """Bytes of those results."""
+    stale_attempts: int = 0
+    """Folders of earlier attempts of succeeded jobs (an attempt that stopped before its end) deleted."""
+    stale_attempt_bytes: int = 0
+    """Bytes of those folders."""
 
 
 FINISHED = ("succeeded", "failed", "cancelled")
@@ -152,12 +156,14 @@ def collect_site(factory: sessionmaker[Session], storage: Storage, site_name: st
             storage.delete(location)
             storage.delete(f"{THUMBS}/{location}")
     _sweep(storage, site_id, kept_locations, time.time() - grace_s, dry_run, report)  # file times: the clock
+    _sweep_attempts(factory, storage, site_id, time.time() - grace_s, dry_run, report)
     if results_days > 0:
         _expire_results(factory, storage, site_id, now - timedelta(days=results_days), now, dry_run, report)
     log.info(log_event("gc_done", site=site_name, deleted_versions=len(report.deleted_versions),
                        deleted_chunks=report.deleted_chunks, freed_bytes=report.freed_bytes,
                        expired_results=len(report.expired_results),
-                       expired_bytes=report.expired_bytes))  # fmt: skip
+                       expired_bytes=report.expired_bytes,
+                       stale_attempts=report.stale_attempts))  # fmt: skip
     return report
 
 
@@ -197,6 +203,33 @@ def _sweep(storage: Storage, site_id: int, kept: list[str], before: float, dry_r
 def job_folder(public_id: str) -> str:
     """The storage folder of a job's change results, every attempt's (service/jobs/runner.py)."""
     return f"jobs/{public_id}"
+
+
+def _sweep_attempts(factory: sessionmaker[Session], storage: Storage, site_id: int, before: float,
+                    dry_run: bool, report: GcReport) -> None:  # fmt: skip
+    """Delete the attempt folders (`jobs/<id>/a<k>/`) of the site's succeeded jobs that do not hold
+    the job's result and were last written before `before` (a clock time): what an attempt that
+    stopped part-way (a lost worker) left. The result's own attempt folder stays."""
+    with transaction(factory) as db:
+        jobs = db.execute(
+            select(Job.public_id, Job.result_location).where(
+                Job.site_id == site_id, Job.state == "succeeded", Job.result_location.is_not(None)
+            )  # fmt: skip
+        ).all()
+    for public_id, location in jobs:
+        root = job_folder(public_id)
+        keep = str(location).removeprefix(f"{root}/").split("/", 1)[0]
+        folders: dict[str, tuple[float, int]] = {}
+        for rel, size, mtime in storage.entries(root):
+            name = rel.split("/", 1)[0]
+            newest, total = folders.get(name, (0.0, 0))
+            folders[name] = (max(newest, mtime), total + size)
+        for name, (newest, total) in folders.items():
+            if name != keep and newest < before:
+                if not dry_run:
+                    storage.delete(f"{root}/{name}")
+                report.stale_attempts += 1
+                report.stale_attempt_bytes += total
 
 
 def _expire_results(factory: sessionmaker[Session], storage: Storage, site_id: int, before: datetime,

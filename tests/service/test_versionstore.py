@@ -268,9 +268,15 @@ def test_gc_expires_old_job_results_and_keeps_their_summaries(tmp_path: Path) ->
             job.base_version, job.result_version = (1, 2) if state == "succeeded" else (1, None)
         storage.put_bytes(f"{key}/result.json", json.dumps({"views": [], "objects": [change]}).encode())
         storage.put_bytes(f"{key}/features.npz", b"f" * 5000)
+    # A lost worker's earlier attempt of the new job, and a later one still being written (too new).
+    stale, fresh = f"{job_folder(ids['new'])}/a0/result/features.npz", f"{job_folder(ids['new'])}/a2/x"
+    storage.put_bytes(stale, b"s" * 700)
+    os.utime(storage.local_path(stale), (time.time() - 7200, time.time() - 7200))  # type: ignore[arg-type]
+    storage.put_bytes(fresh, b"x")
     dry = collect_site(factory, storage, "r", RetentionPolicy(), grace_s=3600, dry_run=True, now=NOW,
                        results_days=30)  # fmt: skip
     assert sorted(dry.expired_results) == sorted([ids["old"], ids["failed"]]) and dry.expired_bytes > 10_000
+    assert dry.stale_attempts == 1 and dry.stale_attempt_bytes == 700 and storage.exists(stale)
     assert storage.exists(f"{job_folder(ids['old'])}/a1/result/features.npz")  # a dry run deletes nothing
     report = collect_site(factory, storage, "r", RetentionPolicy(), grace_s=3600, now=NOW, results_days=30)
     assert sorted(report.expired_results) == sorted(dry.expired_results) and report.kept == [1, 2]
@@ -278,6 +284,7 @@ def test_gc_expires_old_job_results_and_keeps_their_summaries(tmp_path: Path) ->
         assert storage.entries(job_folder(ids[name])) == []
     for name in ("new", "queued"):
         assert storage.exists(f"{job_folder(ids[name])}/a1/result/features.npz")
+    assert report.stale_attempts == 1 and not storage.exists(stale) and storage.exists(fresh)
     for location in locations.values():
         assert storage.exists(f"{location}/files.json")
     with transaction(factory) as db:
