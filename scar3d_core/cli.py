@@ -567,7 +567,17 @@ def eval_suite(
         str, typer.Option(help="Comma-separated rows: pixel, ssim, 2d, 3d, full.")
     ] = "pixel,ssim,2d,3d,full",
     scenarios: Annotated[str | None, typer.Option(help="Only these scenarios (comma-separated).")] = None,
-    minutes: Annotated[float, typer.Option(help="Training cap of baselines built here.")] = 10.0,
+    minutes: Annotated[
+        float, typer.Option(min=0, help="Training time cap of baselines built here (0: none).")
+    ] = 10.0,
+    iterations: Annotated[
+        int | None,
+        typer.Option(
+            min=1,
+            help="Training steps of baselines built here (default: the baseline default); with "
+            "--minutes 0 a baseline is trained as far on any machine.",
+        ),
+    ] = None,
     out: Annotated[
         Path | None, typer.Option(help="Markdown results file to write (e.g. docs/results.md).")
     ] = None,
@@ -609,9 +619,9 @@ def eval_suite(
         elif update_config is not None:
             raise ValueError("--update-config needs --update")
         det = load_config(DetectConfig, config)
-        result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()), minutes,
-                                scenarios.split(",") if scenarios else None, config=det, progress=typer.echo,
-                                update=upd)  # fmt: skip
+        result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()),
+                                minutes or None, scenarios.split(",") if scenarios else None, config=det,
+                                progress=typer.echo, update=upd, iterations=iterations)  # fmt: skip
     except (Scar3dError, ValueError) as exc:
         raise _fail(exc) from exc
     write_results(result, work / "results.json", out)

@@ -1,6 +1,7 @@
 import math
+from pathlib import Path
 
-from scar3d_core.eval.suite import _mean, markdown
+from scar3d_core.eval.suite import _baseline_build, _mean, baselines_line, markdown
 
 
 def _scores(f1: float) -> dict[str, float]:
@@ -106,3 +107,26 @@ def test_stage_seconds_are_averaged_per_row_and_tabled() -> None:
         "| method | render_encode | voting | residual |" in text
         and "| SCaR-3D (ours) | 2.00 | 1.00 | 2.00 |" in text
     )
+
+
+def test_the_results_say_how_each_baseline_was_trained(tmp_path: Path) -> None:
+    import json
+
+    bundle = tmp_path / "room0"
+    bundle.mkdir()
+    build = {"registered": 57, "images": 60, "sfm_seconds": 70.0, "train_seconds": 330.2, "iterations": 1209}
+    (bundle / "manifest.json").write_text(json.dumps({"format": "x", "build": build}))
+    record = _baseline_build(bundle)
+    assert record == {"iterations": 1209, "train_seconds": 330.2, "registered": 57, "images": 60}
+    (tmp_path / "imported").mkdir()
+    (tmp_path / "imported" / "manifest.json").write_text(json.dumps({"format": "x"}))
+    result = {"baselines": {"room0": record, "room1": _baseline_build(tmp_path / "imported")}}
+    assert baselines_line(result) == "Baselines: room0 1209 iterations in 330 s (57/60 photos)."
+    assert baselines_line({"baselines": {}}) == "" and baselines_line({}) == ""
+    table = {
+        "rows": ["full"],
+        "scenarios": {"room0_insert1": {"registered": 8, "photos": 8, "full": _scores(0.5)}},
+    }
+    table["means"] = table["single"] = {"full": _mean([_scores(0.5)])}
+    assert "Baselines: room0 1209 iterations" in markdown({**table, **result})
+    assert "Baselines:" not in markdown(table)

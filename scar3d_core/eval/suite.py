@@ -61,8 +61,14 @@ def evaluate_suite(
     config: DetectConfig | None = None,
     progress: Callable[[str], None] | None = None,
     update: UpdateEvalConfig | None = None,
+    iterations: int | None = None,
 ) -> dict[str, Any]:
-    """Run and score; returns {'scenarios': {name: {row: scores}}, 'means': {row: scores}, ...}.
+    """Run and score; returns {'scenarios': {name: {row: scores}}, 'means': {row: scores},
+    'baselines': {room: how its baseline was built}, ...}.
+
+    Baselines built here train for `iterations` steps (None: `TrainConfig`'s) or `minutes`, whichever
+    ends first (None: no time cap). A time cap gives a slower machine a less trained baseline, and
+    every figure moves with the baseline: give `iterations` and no `minutes` to compare machines.
 
     With `update`, each scenario's full detection is also turned into a scene update and scored
     against Post-on-Pre and Mixed on the held-out test views (`eval/update_eval.py`)."""
@@ -73,7 +79,7 @@ def evaluate_suite(
     cfg = config or DetectConfig()
     configs = get_suite(suite)
     names = [n for n in configs if scenarios is None or n in scenarios]
-    out: dict[str, Any] = {"suite": suite, "rows": list(rows), "scenarios": {}}
+    out: dict[str, Any] = {"suite": suite, "rows": list(rows), "scenarios": {}, "baselines": {}}
     for name in names:
         folder = work / "suite" / name
         if not (folder / "changes.json").exists():
@@ -84,8 +90,12 @@ def evaluate_suite(
         if not (bundle_dir / "manifest.json").exists():
             say(f"{room}: building the baseline")
             train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes)
+            if iterations is not None:
+                train = replace(train, iterations=iterations)
             build_baseline(folder / "pre" / "images", bundle_dir, BaselineConfig(train=train), site=room)
         bundle = load_bundle(bundle_dir)
+        if room not in out["baselines"]:
+            out["baselines"][room] = _baseline_build(bundle_dir)
         photos = BaselinePhotos.of_bundle(bundle)
         t0 = time.perf_counter()
         regs = register_batch(bundle, folder / "post" / "images")
@@ -242,6 +252,31 @@ def _mean(items: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
+BUILD_FIELDS = ("iterations", "train_seconds", "registered", "images")
+"""What the results keep of a baseline's build record (its manifest's `build`)."""
+
+
+def _baseline_build(bundle_dir: Path) -> dict[str, Any]:
+    """The baseline's build record (iterations, training seconds, photos registered), {} if none."""
+    manifest = json.loads((bundle_dir / "manifest.json").read_text())
+    build = manifest.get("build") or {}
+    return {k: build[k] for k in BUILD_FIELDS if k in build}
+
+
+def baselines_line(result: dict[str, Any]) -> str:
+    """One line naming how each room's baseline was trained, '' when the result has none."""
+    parts = []
+    for room, build in (result.get("baselines") or {}).items():
+        if "iterations" in build:
+            part = f"{room} {build['iterations']} iterations"
+            if "train_seconds" in build:
+                part += f" in {float(build['train_seconds']):.0f} s"
+            if "registered" in build and "images" in build:
+                part += f" ({build['registered']}/{build['images']} photos)"
+            parts.append(part)
+    return "Baselines: " + "; ".join(parts) + "." if parts else ""
+
+
 def markdown(result: dict[str, Any]) -> str:
     """The results table (means beside the paper's, then per type x count)."""
     rows = result["rows"]
@@ -284,6 +319,8 @@ def markdown(result: dict[str, Any]) -> str:
             cells = " | ".join(_control_cell(e[r]) for r in rows)
             lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
     lines += _stage_table(result)
+    if baselines_line(result):
+        lines += ["", baselines_line(result)]
     if "update_means" in result:
         lines += ["", *update_markdown(result)]
     return "\n".join(lines) + "\n"
