@@ -83,6 +83,7 @@ DOWNLOADS: dict[str, Callable[..., Response]] = {
 }
 DownloadName = Literal["scene.ply", "cameras.json", "bundle.zip"]
 ViewImage = Literal["photo", "render", "overlay"]
+TargetImage = Literal["render", "overlay"]
 
 _thumb_lock = threading.Lock()
 
@@ -93,7 +94,7 @@ header a{color:#fff;font-weight:600;text-decoration:none}header form{margin-left
 main{padding:1em 1.5em}table{border-collapse:collapse;margin:.5em 0 1.5em}
 td,th{border-bottom:1px solid #ddd;padding:4px 10px;text-align:left;vertical-align:top}
 th{background:#eceff1}img.thumb{background:#ddd}
-img.view{display:block;background:#ddd}.error{color:#b00020}.muted{color:#777}
+img.view,img.target{display:block;background:#ddd}.error{color:#b00020}.muted{color:#777}
 .swatch{display:inline-block;width:1em;height:1em;vertical-align:middle;margin:0 .3em}
 .state-succeeded{color:#2e7d32}.state-failed{color:#b00020}.state-cancelled{color:#777}
 form.login{max-width:28em;margin:4em auto;background:#fff;padding:1.5em;border:1px solid #ddd}
@@ -274,6 +275,7 @@ def job_page(job_id: str, request: Request, db: SessionDep, state: StateDep, pri
     if job.state == "succeeded" and job.result_location:
         doc = job_routes._result_doc(state, job)
         body += _legend() + _views_table(job, doc.get("views", []))
+        body += _targets_table(job, doc.get("targets", []))
         body += "<h2>Change objects</h2>" + _objects_table(doc.get("objects", []))
         body += _recording_link(state, job, request)
     elif (job.summary or {}).get(RESULT_EXPIRED):
@@ -306,6 +308,20 @@ def view_image(job_id: str, name: str, kind: ViewImage, db: SessionDep, state: S
     return response
 
 
+@router.get("/ui/jobs/{job_id}/targets/{name}/{kind}.png")
+def target_image(job_id: str, name: str, kind: TargetImage, db: SessionDep, state: StateDep,
+                 principal: Viewer) -> Response:  # fmt: skip
+    """The baseline render at one of the batch's target cameras (the API's file), or it with the
+    masks tinted."""
+    job = readable_job(job_id, db, principal)
+    if kind == "render":
+        response = job_routes.target_image(job, state, name, kind)
+    else:
+        response = Response(_overlay_png(state, job, name, "targets", "render"), media_type="image/png")
+    response.headers["Cache-Control"] = f"private, max-age={CONFIG.image_max_age_s}"
+    return response
+
+
 @router.get("/ui/sites/{site}/versions/{ref}/thumb.png")
 def thumbnail(site: str, ref: str, db: SessionDep, state: StateDep, principal: Viewer) -> Response:
     """The version rendered from its first camera, CONFIG.thumb_width wide (cached in storage)."""
@@ -323,17 +339,20 @@ def download(site: str, ref: str, file: DownloadName, db: SessionDep, state: Sta
     return DOWNLOADS[file](ref=ref, site=row, db=db, state=state)
 
 
-def _overlay_png(state: AppState, job: Job, name: str) -> bytes:
-    """The PNG of a view's photo with the addition and removal pixels tinted (404 for no such view)."""
+def _overlay_png(state: AppState, job: Job, name: str, folder: str = "views", under: str = "photo") -> bytes:
+    """The PNG of a view's photo (or a target's render: `folder` "targets", `under` "render") with the
+    addition and removal pixels tinted (404 for no such view)."""
     location = job_routes._require_result(job)
+    what = "view" if folder == "views" else "target"
     if not job_routes.VIEW_NAME.match(name) or name in (".", ".."):
-        raise ApiError(404, "view-not-found", f"job {job.public_id} has no view {name!r}")
-    keys = {kind: f"{location}/views/{name}/{kind}.png" for kind in ("photo", "addition", "removal")}
+        raise ApiError(404, f"{what}-not-found", f"job {job.public_id} has no {what} {name!r}")
+    keys = {kind: f"{location}/{folder}/{name}/{kind}.png" for kind in (under, "addition", "removal")}
     if not all(state.storage.exists(key) for key in keys.values()):
-        raise ApiError(404, "view-not-found", f"job {job.public_id} has no photo and masks for view {name!r}")
+        detail = f"job {job.public_id} has no {under} and masks for {what} {name!r}"
+        raise ApiError(404, f"{what}-not-found", detail)
     photo, addition, removal = (
         np.array(Image.open(io.BytesIO(state.storage.read_bytes(keys[kind]))).convert(mode))
-        for kind, mode in (("photo", "RGB"), ("addition", "L"), ("removal", "L"))
+        for kind, mode in ((under, "RGB"), ("addition", "L"), ("removal", "L"))
     )
     buffer = io.BytesIO()
     overlay(photo, addition, removal, CONFIG.overlay_alpha).save(buffer, format="PNG")
@@ -515,6 +534,29 @@ def _views_table(job: Job, views: list[dict[str, Any]]) -> str:
             _view_cell(job, folder, "overlay", has_overlay),
         ])  # fmt: skip
     return _table(["view", "photo", "baseline render", "changes"], rows, ' class="views"')
+
+
+def _targets_table(job: Job, targets: list[dict[str, Any]]) -> str:
+    """Per extra target camera of the batch: name, share changed, the baseline render there and the
+    render with the masks tinted (a target has no photo)."""
+    rows = []
+    for entry in targets:
+        masks = entry.get("masks") or {}
+        if "render" not in masks:
+            continue
+        folder = Path(masks["render"]).parent.name
+        share = f"{100 * float(entry.get('changed_fraction', 0.0)):.1f}% changed"
+        base = f"{_job_url(job.public_id)}/targets/{quote(folder, safe='')}"
+        cells = [
+            f'<img class="target {kind}" data-view="{_e(folder)}" loading="lazy" width="{CONFIG.view_width}" '
+            f'src="{_e(base)}/{kind}.png" alt="{_e(kind)} at target {_e(folder)}">'
+            for kind in ("render", "overlay")
+        ]
+        rows.append([f"{_e(entry.get('name', ''))}<br><span class=muted>{_e(share)}</span>", *cells])
+    if not rows:
+        return ""
+    header = ["target", "baseline render", "changes"]
+    return "<h2>Target cameras</h2>" + _table(header, rows, ' class="targets"')
 
 
 def _box(obj: dict[str, Any]) -> str:

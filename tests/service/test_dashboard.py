@@ -5,6 +5,7 @@ downloads, the viewer link, wrong keys and other sites' pages."""
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 from collections.abc import Iterator
@@ -40,6 +41,8 @@ COVERAGE = 0.8
 """At least this share of the masked pixels must show the tint in the overlay."""
 INSIDE = 0.9
 """At least this share of the tinted pixels must lie inside the masks."""
+TARGETS = {"dash-a": 0, "dash-b": 10, "dash-c": 20}
+"""Extra target cameras of the batch: name -> index of the baseline camera used."""
 
 
 @dataclass
@@ -71,7 +74,12 @@ def dashboard(tmp_path_factory: pytest.TempPathFactory, synthetic_site: Syntheti
         answer = writer.post("/v1/sites/lab/baseline", files=_bundle_zip(synthetic_site))
         assert answer.status_code == 202, answer.text
         assert wait_job(writer, answer.json()["id"])["state"] == "succeeded"
-        answer = writer.post("/v1/sites/lab/batches", files=_files(synthetic_site.post_images))
+        # Extra target cameras (baseline photos' cameras, in the site's frame): the page shows their masks.
+        cameras = json.loads((Path(synthetic_site.bundle.root) / "cameras.json").read_text())  # type: ignore[attr-defined]
+        entries = cameras if isinstance(cameras, list) else list(cameras.values())
+        chosen = {name: entries[k] for name, k in TARGETS.items()}
+        target = ("targets", ("t.json", json.dumps(chosen).encode(), "application/json"))
+        answer = writer.post("/v1/sites/lab/batches", files=[*_files(synthetic_site.post_images), target])
         assert answer.status_code == 202, answer.text
         job = wait_job(writer, answer.json()["id"])
         assert job["state"] == "succeeded", job
@@ -209,6 +217,8 @@ def test_a_finished_job_page_draws_the_overlays(browser: Any, dashboard: Dashboa
     assert page.query_selector('meta[http-equiv="refresh"]') is None  # finished: no reloading
     images = _wait_images(page, "img.view")
     assert all(i["natural"][0] > 0 for i in images), images
+    at_targets = _wait_images(page, "img.target")
+    assert all(i["natural"][0] > 0 for i in at_targets), at_targets
     shot_path = tmp_path / "dashboard_job.png"
     page.screenshot(path=str(shot_path), full_page=True)
     cache = Path(os.environ.get("SCAR3D_TEST_CACHE", "/work/cache"))
@@ -234,6 +244,26 @@ def test_a_finished_job_page_draws_the_overlays(browser: Any, dashboard: Dashboa
                 assert drawn.mean() >= COVERAGE * mask.mean(), (view, kind, drawn.mean(), mask.mean())
                 assert (drawn & mask).sum() >= INSIDE * drawn.sum(), (view, kind, "tint outside the mask")
     assert checked > 0, "no view of the job has an addition or removal mask pixel"
+
+    # The target cameras: the baseline render at each, and the render with its masks tinted.
+    names = [t["name"] for t in result["targets"]]
+    assert names == list(TARGETS)
+    drawn_at = {(i["view"], i["cls"].split()[-1]): i for i in at_targets}
+    assert set(drawn_at) == {(n, kind) for n in names for kind in ("render", "overlay")}, drawn_at
+    checked = 0
+    for name in names:
+        folder = tmp_path / "masks" / "targets" / name
+        render = np.array(Image.open(folder / "render.png").convert("RGB"))
+        for kind, rgb in (("addition", ADDITION_RGB), ("removal", REMOVAL_RGB)):
+            mask = np.array(Image.open(folder / f"{kind}.png")) > MASK_ON
+            drawn = _tinted(_crop(screenshot, drawn_at[name, "overlay"]["box"]), render, rgb)
+            plain = _tinted(_crop(screenshot, drawn_at[name, "render"]["box"]), render, rgb)
+            assert plain.sum() <= 0.01 * max(mask.sum(), 1), (name, kind, "the plain render is tinted")
+            if mask.any():
+                checked += 1
+                assert drawn.mean() >= COVERAGE * mask.mean(), (name, kind, drawn.mean(), mask.mean())
+                assert (drawn & mask).sum() >= INSIDE * drawn.sum(), (name, kind, "tint outside the mask")
+    assert checked > 0, "no target camera of the job has an addition or removal mask pixel"
 
     objects = page.query_selector_all("table.objects tr")[1:]
     assert len(objects) == len(result["objects"])
