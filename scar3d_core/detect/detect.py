@@ -120,6 +120,14 @@ class DetectConfig:
     from a narrow arc (4 views within 24 degrees) still needs two views. A render artefact is seen
     from nearly the same place: at 25, room0's control batch goes from 5 objects to none and the
     standard suite's F1 from 0.434 to 0.449 (docs/detection.md)."""
+    viewpoints_of: str = "batch"
+    """Which views tell how many viewpoints the batch gives of a change object, for
+    `min_view_angle`: 'batch' (every view of the batch) or 'in-frame' (the views that own its pixels
+    or have its centre in frame: a view looking elsewhere does not raise the need). Measured on the
+    tenth session's baselines: 'in-frame' gives the standard suite F1 0.377 against 0.351 (it keeps
+    room2_translate1's addition, seen only from a narrow arc: 0.78 against 0.40) but lets the
+    control batches through (room0 1.61% of the pixels / 2 objects, room2 0.12% / 1, against none),
+    as `min_view_angle` 0 does; so 'batch' is the default (docs/detection.md)."""
     removal_margin: int = 2
     """Pixels of M within this distance of a removal mask are not additions."""
     direction: str = "depth"
@@ -323,6 +331,10 @@ def detect_changes(
     t0 = time.perf_counter()
     if cfg.direction not in DIRECTIONS:
         raise ValueError(f"unknown direction cue {cfg.direction!r}: use one of {', '.join(DIRECTIONS)}")
+    if cfg.viewpoints_of not in VIEWPOINTS_OF:
+        raise ValueError(
+            f"unknown viewpoints_of {cfg.viewpoints_of!r}: use one of {', '.join(VIEWPOINTS_OF)}"
+        )
     shares = _region_shares(model, results, regions, cfg)
     components = [label(m) for m in masks]
     photos = [photo.float() for _, photo in views]
@@ -417,6 +429,7 @@ def _region_shares(model: GaussianModel, results: list[ViewResult], regions: lis
 
 
 DIRECTIONS = ("depth", "contrast", "contrast+depth", "retention")
+VIEWPOINTS_OF = ("batch", "in-frame")
 
 
 def _region_areas(components: list[tuple[Tensor, int]], shares: list[Tensor], regions: list[Region],
@@ -576,13 +589,24 @@ def viewpoints(centre: Tensor, cameras: list[Camera], min_angle_deg: float) -> i
 def _too_few_views(centre: Tensor, names: list[str], cameras: dict[str, Camera], cfg: DetectConfig) -> bool:
     """Whether a change object at `centre` seen in the views `names` is too thinly seen: in fewer
     than `min_views` views (or than the batch has), or from fewer than `min_views` distinct
-    viewpoints (`min_view_angle`) when the whole batch gives that many of it. Both must hold, so a
-    batch from a narrow arc still needs two views, and one with spread views needs two places."""
+    viewpoints (`min_view_angle`) when the batch gives that many of `centre` (`viewpoints_of`).
+    Both must hold, so a batch from a narrow arc still needs two views, and one with spread views
+    needs two places."""
     views = [cameras[n] for n in names]
     if len(views) < min(cfg.min_views, len(cameras)):
         return True
-    need = min(cfg.min_views, viewpoints(centre, list(cameras.values()), cfg.min_view_angle))
+    looking = list(cameras.values())
+    if cfg.viewpoints_of == "in-frame":  # the views that see the place and those that have it in frame
+        looking = views + [c for n, c in cameras.items() if n not in names and _in_frame(c, centre)]
+    need = min(cfg.min_views, viewpoints(centre, looking, cfg.min_view_angle))
     return viewpoints(centre, views, cfg.min_view_angle) < need
+
+
+def _in_frame(camera: Camera, point: Tensor) -> bool:
+    """Whether a point [3] projects in front of `camera` and inside its image."""
+    uv, z = camera.project(point.reshape(1, 3).to(torch.float64))
+    u, v = float(uv[0, 0]), float(uv[0, 1])
+    return float(z[0]) > 0 and 0 <= u < camera.width and 0 <= v < camera.height
 
 
 def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],

@@ -279,6 +279,9 @@ def test_contrast_says_which_image_holds_the_object() -> None:
     with pytest.raises(ValueError, match="unknown direction cue"):
         cam, room, _ = _scene_with_object()
         detect_changes(room, [(cam, torch.zeros(cam.height, cam.width, 3))], DetectConfig(direction="magic"))
+    with pytest.raises(ValueError, match="unknown viewpoints_of"):
+        blank = [(cam, torch.zeros(cam.height, cam.width, 3))]
+        detect_changes(room, blank, DetectConfig(viewpoints_of="all"))
 
 
 def test_viewpoints_count_near_duplicate_cameras_once() -> None:
@@ -310,3 +313,10 @@ def test_too_few_views_needs_two_views_and_two_viewpoints_where_the_batch_has_th
     assert _too_few_views(target, ["v0.png", "v1.png"], spread, cfg)
     assert not _too_few_views(target, ["v0.png", "far.png"], spread, cfg)
     assert not _too_few_views(target, ["v0.png"], {"v0.png": arc[0]}, cfg)  # a one-view batch needs one
+    # A view from elsewhere that looks away from the place: a viewpoint of the batch ('batch', the
+    # default), none of the place ('in-frame').
+    away = look_at(side, side + (side - target), -cam.rotation.double()[1])
+    elsewhere = {**narrow, "away.png": replace(cam, name="away.png", cam_from_world=away)}
+    assert _too_few_views(target, ["v0.png", "v1.png"], elsewhere, cfg)
+    assert not _too_few_views(target, ["v0.png", "v1.png"], elsewhere, replace(cfg, viewpoints_of="in-frame"))
+    assert _too_few_views(target, ["v0.png", "v1.png"], spread, replace(cfg, viewpoints_of="in-frame"))
