@@ -119,7 +119,8 @@ class DetectConfig:
     before and, when the whole batch gives that many viewpoints of it, as many viewpoints; a batch
     from a narrow arc (4 views within 24 degrees) still needs two views. A render artefact is seen
     from nearly the same place: at 25, room0's control batch goes from 5 objects to none and the
-    standard suite's F1 from 0.434 to 0.449 (docs/detection.md)."""
+    standard suite's F1 from 0.434 to 0.449 on the ninth session's baselines; on the tenth's the
+    controls go from 3 objects (room0, room2) to none and F1 from 0.375 to 0.351 (docs/detection.md)."""
     viewpoints_of: str = "batch"
     """Which views tell how many viewpoints the batch gives of a change object, for
     `min_view_angle`: 'batch' (every view of the batch) or 'in-frame' (the views that own its pixels
