@@ -205,6 +205,25 @@ def _crop(screenshot: Image.Image, box: list[float]) -> np.ndarray:
     return np.array(screenshot.crop((x, y, x + w, y + h)).convert("RGB"))
 
 
+def _check_tints(screenshot: Image.Image, folder: Path, under: str, plain_img: dict[str, Any],
+                 overlay_img: dict[str, Any]) -> int:  # fmt: skip
+    """Check one view's (or target's) pair of pictures in the screenshot against its downloaded
+    masks in `folder`: the plain picture (`under`.png) shows no tint, the overlay tints the masks'
+    pixels and little else. Returns how many of its masks had pixels to check."""
+    base = np.array(Image.open(folder / f"{under}.png").convert("RGB"))
+    checked = 0
+    for kind, rgb in (("addition", ADDITION_RGB), ("removal", REMOVAL_RGB)):
+        mask = np.array(Image.open(folder / f"{kind}.png")) > MASK_ON
+        drawn = _tinted(_crop(screenshot, overlay_img["box"]), base, rgb)
+        plain = _tinted(_crop(screenshot, plain_img["box"]), base, rgb)
+        assert plain.sum() <= 0.01 * max(mask.sum(), 1), (folder.name, kind, f"the plain {under} is tinted")
+        if mask.any():
+            checked += 1
+            assert drawn.mean() >= COVERAGE * mask.mean(), (folder.name, kind, drawn.mean(), mask.mean())
+            assert (drawn & mask).sum() >= INSIDE * drawn.sum(), (folder.name, kind, "tint outside the mask")
+    return checked
+
+
 def test_a_finished_job_page_draws_the_overlays(browser: Any, dashboard: Dashboard, tmp_path: Path) -> None:
     with Client(dashboard.server.url, dashboard.reader) as client:
         result = client.result(dashboard.job_id)
@@ -230,19 +249,12 @@ def test_a_finished_job_page_draws_the_overlays(browser: Any, dashboard: Dashboa
     boxes = {(i["view"], i["cls"].split()[-1]): i for i in images}
     views = {Path(v["masks"]["change"]).parent.name for v in result["views"] if v.get("masks")}
     assert {kind for _, kind in boxes} == {"photo", "render", "overlay"} and {v for v, _ in boxes} == views
-    checked = 0
-    for view in sorted(views):
-        folder = tmp_path / "masks" / view
-        photo = np.array(Image.open(folder / "photo.png").convert("RGB"))
-        for kind, rgb in (("addition", ADDITION_RGB), ("removal", REMOVAL_RGB)):
-            mask = np.array(Image.open(folder / f"{kind}.png")) > MASK_ON
-            drawn = _tinted(_crop(screenshot, boxes[view, "overlay"]["box"]), photo, rgb)
-            plain = _tinted(_crop(screenshot, boxes[view, "photo"]["box"]), photo, rgb)
-            assert plain.sum() <= 0.01 * max(mask.sum(), 1), (view, kind, "the plain photo is tinted")
-            if mask.any():
-                checked += 1
-                assert drawn.mean() >= COVERAGE * mask.mean(), (view, kind, drawn.mean(), mask.mean())
-                assert (drawn & mask).sum() >= INSIDE * drawn.sum(), (view, kind, "tint outside the mask")
+    checked = sum(
+        _check_tints(
+            screenshot, tmp_path / "masks" / view, "photo", boxes[view, "photo"], boxes[view, "overlay"]
+        )
+        for view in sorted(views)
+    )
     assert checked > 0, "no view of the job has an addition or removal mask pixel"
 
     # The target cameras: the baseline render at each, and the render with its masks tinted.
@@ -250,19 +262,11 @@ def test_a_finished_job_page_draws_the_overlays(browser: Any, dashboard: Dashboa
     assert names == list(TARGETS)
     drawn_at = {(i["view"], i["cls"].split()[-1]): i for i in at_targets}
     assert set(drawn_at) == {(n, kind) for n in names for kind in ("render", "overlay")}, drawn_at
-    checked = 0
-    for name in names:
-        folder = tmp_path / "masks" / "targets" / name
-        render = np.array(Image.open(folder / "render.png").convert("RGB"))
-        for kind, rgb in (("addition", ADDITION_RGB), ("removal", REMOVAL_RGB)):
-            mask = np.array(Image.open(folder / f"{kind}.png")) > MASK_ON
-            drawn = _tinted(_crop(screenshot, drawn_at[name, "overlay"]["box"]), render, rgb)
-            plain = _tinted(_crop(screenshot, drawn_at[name, "render"]["box"]), render, rgb)
-            assert plain.sum() <= 0.01 * max(mask.sum(), 1), (name, kind, "the plain render is tinted")
-            if mask.any():
-                checked += 1
-                assert drawn.mean() >= COVERAGE * mask.mean(), (name, kind, drawn.mean(), mask.mean())
-                assert (drawn & mask).sum() >= INSIDE * drawn.sum(), (name, kind, "tint outside the mask")
+    folder = tmp_path / "masks" / "targets"
+    checked = sum(
+        _check_tints(screenshot, folder / n, "render", drawn_at[n, "render"], drawn_at[n, "overlay"])
+        for n in names
+    )
     assert checked > 0, "no target camera of the job has an addition or removal mask pixel"
 
     objects = page.query_selector_all("table.objects tr")[1:]
