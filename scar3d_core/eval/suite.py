@@ -319,8 +319,9 @@ def markdown(result: dict[str, Any]) -> str:
             cells = " | ".join(_control_cell(e[r]) for r in rows)
             lines.append(f"| {name} | {e['registered']}/{e['photos']} | {cells} |")
     lines += _stage_table(result)
-    if baselines_line(result):
-        lines += ["", baselines_line(result)]
+    trained = baselines_line(result)
+    if trained:
+        lines += ["", trained]
     if "update_means" in result:
         lines += ["", *update_markdown(result)]
     return "\n".join(lines) + "\n"

@@ -63,6 +63,16 @@ def _log_camera(rec, path: str, camera: Camera) -> None:  # type: ignore[no-unty
                              camera_xyz=rr.ViewCoordinates.RDF), static=True)  # fmt: skip
 
 
+def _log_masks(rec, path: str, camera: Camera, render: Tensor, addition: Tensor,  # type: ignore[no-untyped-def]
+               removal: Tensor) -> None:  # fmt: skip
+    """A camera at `path` with the baseline render there [H, W, 3] and its change masks [H, W]."""
+    import rerun as rr
+
+    _log_camera(rec, path, camera)
+    rec.log(f"{path}/render", rr.Image(_rgb8(render)), static=True)
+    rec.log(f"{path}/changes", rr.SegmentationImage(_label_map(addition, removal)), static=True)
+
+
 def write_recording(
     path: str | Path,
     model: GaussianModel,
@@ -96,17 +106,12 @@ def write_recording(
             _log_camera(rec, f"world/baseline/{Path(camera.name).stem}", camera)
     for view in detection.views:
         base = f"world/post/{Path(view.name).stem}"
-        _log_camera(rec, base, view.camera)
         if view.name in photos:
             rec.log(f"{base}/photo", rr.Image(_rgb8(photos[view.name])), static=True)
-        rec.log(f"{base}/render", rr.Image(_rgb8(view.render)), static=True)
-        rec.log(f"{base}/changes", rr.SegmentationImage(_label_map(view.addition, view.removal)), static=True)
+        _log_masks(rec, base, view.camera, view.render, view.addition, view.removal)
     for target in targets or []:
-        base = f"world/targets/{Path(target.name).stem}"
-        _log_camera(rec, base, target.camera)
-        rec.log(f"{base}/render", rr.Image(_rgb8(target.render)), static=True)
-        rec.log(f"{base}/changes", rr.SegmentationImage(_label_map(target.addition, target.removal)),
-                static=True)  # fmt: skip
+        _log_masks(rec, f"world/targets/{Path(target.name).stem}", target.camera, target.render,
+                   target.addition, target.removal)  # fmt: skip
     if detection.objects:
         mins = np.array([o.box_min for o in detection.objects])
         sizes = np.array([o.box_max for o in detection.objects]) - mins
