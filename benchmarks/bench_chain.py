@@ -6,11 +6,12 @@ on fixed test views), storage used. Then the chain's probes (`ChainConfig.probes
 change, photographed from the same cameras, detected on version 1 and on the last version.
 
     python benchmarks/bench_chain.py --work /tmp/chain [--steps 20] [--iterations 1500]
-        [--write docs/benchmarks.md] [--keep] [--probes-only]
+        [--write docs/benchmarks.md] [--keep] [--probes-only] [--config pipeline.json]
 
 The pipeline runs as a batch job runs it (scar3d_core.pipeline.detect_batch, update_bundle) with
-the default configuration; versions are stored with service.versionstore as the service stores
-them.
+the default configuration, or the PipelineConfig JSON of `--config` (the service's
+`pipeline_config` file: e.g. {"detect": {"min_view_angle": 0}}); versions are stored with
+service.versionstore as the service stores them.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
+from scar3d_core.configio import load_config  # noqa: E402
 from scar3d_core.detect.detect import DetectionResult  # noqa: E402
 from scar3d_core.errors import Scar3dError  # noqa: E402
 from scar3d_core.eval.detection import BatchScores, batch_scores  # noqa: E402
@@ -232,6 +234,12 @@ def main() -> None:
         help="keep every version's bundle and change result under --work (to replay a step)",
     )
     parser.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="PipelineConfig JSON for every step and probe (default: the default configuration)",
+    )
+    parser.add_argument(
         "--probes-only",
         action="store_true",
         help="only detect the chain's probes, on version 1 and on the last version a --keep run left",
@@ -249,7 +257,7 @@ def main() -> None:
         name: Camera.from_dict(entry, name)
         for name, entry in json.loads((chain / "cameras.json").read_text()).items()
     }
-    cfg = PipelineConfig()
+    cfg = load_config(PipelineConfig, args.config)
     tests = doc["tests"]
     bundle = work / "v1"
     if not (bundle / "manifest.json").exists():
@@ -284,8 +292,13 @@ def main() -> None:
         f"{time.strftime('%Y-%m-%d')}, {machine()}. One generated room (`scar3d_core.synthetic.chain`), "
         f"baseline from {len(first_bundle.cameras)} photos ({args.iterations} iterations), "
         f"{len(rows)} batches of 4 photos, one change "
-        "each (remove, insert, translate, undo, rotate, move again, repeated), default configuration (each "
-        "batch's views folded into the registration model, `scar3d_core/sfm/fold.py`), every "
+        "each (remove, insert, translate, undo, rotate, move again, repeated), "
+        + (
+            f"configuration `{args.config.name}` ({json.dumps(json.loads(args.config.read_text()))}; "
+            if args.config
+            else "default configuration ("
+        )
+        + "each batch's views folded into the registration model, `scar3d_core/sfm/fold.py`), every "
         "version stored content-addressed (`service/versionstore.py`). Registered (on v1): the batch's "
         "photos registered against the chain's latest version (against version 1). Unchanged-region PSNR: "
         "the version's render against the test photo on the pixels no change so far touched or shaded "
