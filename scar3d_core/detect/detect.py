@@ -31,6 +31,7 @@ from scar3d_core.detect.difference import (
     DifferenceConfig,
     baseline_mask,
     directional_masks,
+    novelty_mask,
     principal_direction,
     signed_distance,
 )
@@ -274,8 +275,9 @@ def detect_changes(
         direction = principal_direction(torch.cat([f.reshape(-1, d) for pair in features for f in pair]))
     elif cfg.difference.pca != "pair":
         raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
-    m1s, m2s = [], []
-    for (cam, _), (f_ren, f_post), f_refs in zip(views, features, ref_features, strict=True):
+    m1s, m2s, novel = [], [], []
+    pairs = zip(views, features, ref_features, renders, strict=True)
+    for (cam, photo), (f_ren, f_post), f_refs, ren in pairs:
         d = f_ren.shape[-1]
         v = direction if direction is not None else principal_direction(
             torch.cat([f_ren.reshape(-1, d), f_post.reshape(-1, d)]))  # fmt: skip
@@ -284,7 +286,10 @@ def detect_changes(
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)
-    masks = [a | b for a, b in zip(m1s, m2s, strict=True)] if change_masks is None else change_masks
+        novel.append(novelty_mask(ren, photo.float(), cfg.difference))
+    masks = (
+        [a | b | n for a, b, n in zip(m1s, m2s, novel, strict=True)] if change_masks is None else change_masks
+    )
     seconds["difference"] = time.perf_counter() - t0
     voted = cfg.stage in ("full", "3d")
     if cfg.residual.enabled and change_masks is None and baseline_photos is not None and voted:

@@ -19,7 +19,7 @@ single PCA direction fitted over all views of the batch is available as `pca="ba
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 import torch.nn.functional as F
@@ -56,6 +56,19 @@ class DifferenceConfig:
     """Gaussian blur (feature pixels) of D before thresholding (0: none)."""
     min_area_fraction: float = 0.0005
     """Connected mask components smaller than this fraction of the image are dropped."""
+    novelty_radius: int = 0
+    """Colour novelty (ours; 0: off): a photo pixel whose colour the render shows nowhere within this
+    many pixels of it also joins the change masks. A blurred render of a textured surface still holds
+    the surface's colours near every pixel; an inserted object brings colours it holds nowhere near.
+    Oracle per-view F1 on room0_insert1 (1500-iteration baseline): 0.34 at 12 px against 0.04 for the
+    feature difference (docs/detection.md)."""
+    novelty_sigma: float = 0.5
+    """Gaussian blur (image pixels) of the photo before the novelty search: its sharp texture
+    extremes, which the render blurs away, are not novel colours."""
+    novelty_k_sigma: float = 4.0
+    """A pixel is novel this many robust standard deviations of the view's novelty above its median ..."""
+    novelty_min: float = 0.2
+    """... and at least this far from the render's nearest colour (RGB distance, colours in [0, 1])."""
 
 
 def principal_direction(features: Tensor) -> Tensor:
@@ -124,6 +137,40 @@ def directional_masks(
     full = upsample(dist, height, width)
     min_area = int(config.min_area_fraction * height * width)
     return remove_small(full > eps1, min_area), remove_small(full < eps2, min_area)
+
+
+def novelty_map(render: Tensor, photo: Tensor, radius: int, sigma: float) -> Tensor:
+    """N(p) = min over |d| <= radius of |photo_s(p) - render(p + d)|: how far the (blurred) photo's
+    colour at p is from every colour the render shows within `radius` pixels (a disc), edges
+    replicated. render, photo: [H, W, 3]. -> [H, W]."""
+    from scar3d_core.imageops import gaussian_blur
+
+    h, w, _ = photo.shape
+    target = photo.permute(2, 0, 1).float()
+    if sigma > 0:
+        target = gaussian_blur(target, sigma)
+    pad = (radius, radius, radius, radius)
+    padded = F.pad(render.permute(2, 0, 1).float()[None], pad, mode="replicate")[0]
+    best = torch.full((h, w), float("inf"))
+    for dy in range(-radius, radius + 1):
+        for dx in range(-radius, radius + 1):
+            if dy * dy + dx * dx > radius * radius:
+                continue
+            shifted = padded[:, radius + dy : radius + dy + h, radius + dx : radius + dx + w]
+            torch.minimum(best, (target - shifted).square().sum(0), out=best)
+    return best.sqrt()
+
+
+def novelty_mask(render: Tensor, photo: Tensor, config: DifferenceConfig) -> Tensor:
+    """Pixels of the photo [H, W, 3] whose colour the render [H, W, 3] shows nowhere near
+    (`novelty_radius`), thresholded per view like D (one-sided); all False when off. -> [H, W] bool."""
+    h, w, _ = photo.shape
+    if config.novelty_radius <= 0:
+        return torch.zeros(h, w, dtype=torch.bool)
+    novelty = novelty_map(render, photo, config.novelty_radius, config.novelty_sigma)
+    rule = replace(config, k_sigma=config.novelty_k_sigma, min_threshold=config.novelty_min)
+    eps, _ = thresholds(novelty, rule)
+    return remove_small(novelty > eps, int(config.min_area_fraction * h * w))
 
 
 def remove_small(mask: Tensor, min_area: int) -> Tensor:
