@@ -65,6 +65,9 @@ class DifferenceConfig:
     novelty_sigma: float = 0.5
     """Gaussian blur (image pixels) of the photo before the novelty search: its sharp texture
     extremes, which the render blurs away, are not novel colours."""
+    novelty_scale: int = 1
+    """The novelty search runs on the images shrunk by this factor (box average), its radius shrunk
+    alike, and the map is enlarged back (1: full size, as measured)."""
     novelty_k_sigma: float = 4.0
     """A pixel is novel this many robust standard deviations of the view's novelty above its median ..."""
     novelty_min: float = 0.2
@@ -139,26 +142,36 @@ def directional_masks(
     return remove_small(full > eps1, min_area), remove_small(full < eps2, min_area)
 
 
-def novelty_map(render: Tensor, photo: Tensor, radius: int, sigma: float) -> Tensor:
+def novelty_map(render: Tensor, photo: Tensor, radius: int, sigma: float, scale: int = 1) -> Tensor:
     """N(p) = min over |d| <= radius of |photo_s(p) - render(p + d)|: how far the (blurred) photo's
     colour at p is from every colour the render shows within `radius` pixels (a disc), edges
-    replicated. render, photo: [H, W, 3]. -> [H, W]."""
+    replicated. With `scale` > 1 both images are box-averaged by that factor first, the disc's
+    radius divided by it, and the map enlarged back (bilinear). render, photo: [H, W, 3]. -> [H, W]."""
     from scar3d_core.imageops import gaussian_blur
 
     h, w, _ = photo.shape
     target = photo.permute(2, 0, 1).float()
     if sigma > 0:
         target = gaussian_blur(target, sigma)
-    pad = (radius, radius, radius, radius)
-    padded = F.pad(render.permute(2, 0, 1).float()[None], pad, mode="replicate")[0]
-    best = torch.full((h, w), float("inf"))
+    source = render.permute(2, 0, 1).float()
+    if scale > 1:
+        target = F.avg_pool2d(target[None], scale, ceil_mode=True)[0]
+        source = F.avg_pool2d(source[None], scale, ceil_mode=True)[0]
+        radius = max(1, round(radius / scale))
+    _, sh, sw = target.shape
+    padded = F.pad(source[None], (radius, radius, radius, radius), mode="replicate")[0]
+    best = torch.full((sh, sw), float("inf"))
+    diff = torch.empty_like(target)
     for dy in range(-radius, radius + 1):
         for dx in range(-radius, radius + 1):
             if dy * dy + dx * dx > radius * radius:
                 continue
-            shifted = padded[:, radius + dy : radius + dy + h, radius + dx : radius + dx + w]
-            torch.minimum(best, (target - shifted).square().sum(0), out=best)
-    return best.sqrt()
+            torch.sub(
+                target, padded[:, radius + dy : radius + dy + sh, radius + dx : radius + dx + sw], out=diff
+            )
+            torch.minimum(best, diff.square_().sum(0), out=best)
+    best = best.sqrt()
+    return upsample(best, h, w) if scale > 1 else best
 
 
 def novelty_mask(render: Tensor, photo: Tensor, config: DifferenceConfig) -> Tensor:
@@ -167,7 +180,7 @@ def novelty_mask(render: Tensor, photo: Tensor, config: DifferenceConfig) -> Ten
     h, w, _ = photo.shape
     if config.novelty_radius <= 0:
         return torch.zeros(h, w, dtype=torch.bool)
-    novelty = novelty_map(render, photo, config.novelty_radius, config.novelty_sigma)
+    novelty = novelty_map(render, photo, config.novelty_radius, config.novelty_sigma, config.novelty_scale)
     rule = replace(config, k_sigma=config.novelty_k_sigma, min_threshold=config.novelty_min)
     eps, _ = thresholds(novelty, rule)
     return remove_small(novelty > eps, int(config.min_area_fraction * h * w))

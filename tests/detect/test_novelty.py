@@ -35,8 +35,8 @@ def test_novelty_map_matches_the_slow_definition() -> None:
 
 
 def _textured_pair() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """A sharp grey texture (8-px cells) as the photo, its blurred and shifted copy as the render, and a purple
-    disc (not in the render) pasted into the photo: (render, photo, disc mask)."""
+    """A sharp grey texture (8-px cells) as the photo, its blurred and shifted copy as the render,
+    and a purple disc (not in the render) pasted into the photo: (render, photo, disc mask)."""
     g = torch.Generator().manual_seed(1)
     h, w = 96, 128
     grey = (torch.rand(h // 8 + 2, w // 8 + 2, generator=g) > 0.5).float()
@@ -71,3 +71,13 @@ def test_novelty_mask_finds_a_new_colour_and_not_a_blurred_texture() -> None:
 def test_novelty_is_off_by_default() -> None:
     render, photo, _ = _textured_pair()
     assert not novelty_mask(render, photo, DifferenceConfig()).any()
+
+
+def test_a_shrunk_novelty_search_still_finds_the_new_colour() -> None:
+    render, photo, disc = _textured_pair()
+    full = novelty_map(render, photo, 6, 0.5)
+    shrunk = novelty_map(render, photo, 6, 0.5, scale=2)
+    assert shrunk.shape == full.shape
+    inner = disc & ~_near(~disc, 3)  # away from the disc's rim, which the shrinking blurs
+    assert float(shrunk[inner].min()) > 0.3
+    assert float(shrunk[~_near(disc, 4)].quantile(0.99)) < 0.2
