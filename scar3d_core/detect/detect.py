@@ -286,7 +286,8 @@ def detect_changes(
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)
-        novel.append(novelty_mask(ren, photo.float(), cfg.difference))
+        if change_masks is None:
+            novel.append(novelty_mask(ren, photo.float(), cfg.difference))
     masks = (
         [a | b | n for a, b, n in zip(m1s, m2s, novel, strict=True)] if change_masks is None else change_masks
     )

@@ -56,12 +56,12 @@ class DifferenceConfig:
     """Gaussian blur (feature pixels) of D before thresholding (0: none)."""
     min_area_fraction: float = 0.0005
     """Connected mask components smaller than this fraction of the image are dropped."""
-    novelty_radius: int = 0
+    novelty_radius: int = 12
     """Colour novelty (ours; 0: off): a photo pixel whose colour the render shows nowhere within this
     many pixels of it also joins the change masks. A blurred render of a textured surface still holds
     the surface's colours near every pixel; an inserted object brings colours it holds nowhere near.
     Oracle per-view F1 on room0_insert1 (1500-iteration baseline): 0.34 at 12 px against 0.04 for the
-    feature difference (docs/detection.md)."""
+    feature difference; suite F1 0.422 -> 0.470 with controls unchanged (docs/detection.md)."""
     novelty_sigma: float = 0.5
     """Gaussian blur (image pixels) of the photo before the novelty search: its sharp texture
     extremes, which the render blurs away, are not novel colours."""

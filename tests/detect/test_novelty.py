@@ -68,9 +68,11 @@ def test_novelty_mask_finds_a_new_colour_and_not_a_blurred_texture() -> None:
     assert float(((render - photo).norm(dim=-1) > 0.2)[~disc].float().mean()) > 0.1
 
 
-def test_novelty_is_off_by_default() -> None:
-    render, photo, _ = _textured_pair()
-    assert not novelty_mask(render, photo, DifferenceConfig()).any()
+def test_novelty_radius_zero_turns_it_off() -> None:
+    render, photo, disc = _textured_pair()
+    assert DifferenceConfig().novelty_radius > 0  # on by default (docs/detection.md)
+    assert novelty_mask(render, photo, DifferenceConfig()).any()
+    assert not novelty_mask(render, photo, DifferenceConfig(novelty_radius=0)).any()
 
 
 def test_a_shrunk_novelty_search_still_finds_the_new_colour() -> None:
