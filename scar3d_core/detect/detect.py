@@ -31,7 +31,8 @@ from scar3d_core.detect.difference import (
     DifferenceConfig,
     baseline_mask,
     directional_masks,
-    novelty_mask,
+    novel_pixels,
+    novelty_map,
     principal_direction,
     signed_distance,
 )
@@ -136,7 +137,9 @@ class DetectConfig:
     """How a region's direction is decided: 'depth' (ours: in the baseline render, is the changed
     area nearer than its surroundings, i.e. an object that is gone?), 'contrast' (ours: does the
     changed area stand out from its surroundings more in the baseline render, an object that is
-    gone, or in the photo, one that was added?), 'contrast+depth' (both, `depth_weight`) or
+    gone, or in the photo, one that was added?), 'contrast+depth' (both, `depth_weight`),
+    'novelty' (ours: does the render show colours there that the photo shows nowhere near, or the
+    photo colours the render does not? needs `difference.novelty_radius` > 0), 'novelty+depth', or
     'retention' (the paper's retention rate after pruning). Measured 2026-12-17 (docs/detection.md):
     objects labelled right on the standard suite, depth 0.71 / contrast 0.89 of 28; changed pixels
     labelled right on the path-traced dev scene, depth 0.95 / contrast 0.45 / contrast+depth 0.62
@@ -152,6 +155,11 @@ class DetectConfig:
     depth step - `depth_step`); removal when the region's median vote is > 0. A removed object that
     uncovers a cluttered background contrasts more in the photo, but it renders far nearer than its
     surroundings (steps of 0.2-0.7 on the path-traced dev scene)."""
+    novelty_floor: float = 0.02
+    """'novelty': a component's vote is log((mean render novelty + this) / (mean photo novelty +
+    this)) (RGB distance, `difference.novelty_map`): > 0, the render shows colours there that the
+    photo shows nowhere near -- an object that is gone. 'novelty+depth' adds `depth_weight` x the
+    depth step as 'contrast+depth' does."""
     depth_step: float = 0.03
     """'depth': a region is a removal when, in the median view, its pixels render nearer than a
     ring around them by more than this fraction of the ring's depth."""
@@ -275,7 +283,12 @@ def detect_changes(
         direction = principal_direction(torch.cat([f.reshape(-1, d) for pair in features for f in pair]))
     elif cfg.difference.pca != "pair":
         raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
-    m1s, m2s, novel = [], [], []
+    nov = cfg.difference
+    novelty_cue = cfg.direction in NOVELTY_DIRECTIONS
+    if novelty_cue and nov.novelty_radius <= 0:
+        raise ValueError(f"direction {cfg.direction!r} reads colour novelty: set difference.novelty_radius")
+    m1s, m2s = [], []
+    photo_novelty, render_novelty = [], []  # per view [H, W]; filled only when something reads them
     pairs = zip(views, features, ref_features, renders, strict=True)
     for (cam, photo), (f_ren, f_post), f_refs, ren in pairs:
         d = f_ren.shape[-1]
@@ -286,11 +299,18 @@ def detect_changes(
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)
-        if change_masks is None:
-            novel.append(novelty_mask(ren, photo.float(), cfg.difference))
-    masks = (
-        [a | b | n for a, b, n in zip(m1s, m2s, novel, strict=True)] if change_masks is None else change_masks
-    )
+        if nov.novelty_radius > 0 and (change_masks is None or novelty_cue):
+            photo_novelty.append(novelty_map(ren, photo.float(), nov.novelty_radius, nov.novelty_sigma,
+                                             nov.novelty_scale))  # fmt: skip
+        if novelty_cue:  # the render's colours the photo shows nowhere near: what is gone
+            render_novelty.append(novelty_map(photo.float(), ren, nov.novelty_radius, nov.novelty_sigma,
+                                              nov.novelty_scale))  # fmt: skip
+    masks = change_masks
+    if masks is None:
+        masks = [a | b for a, b in zip(m1s, m2s, strict=True)]
+        if photo_novelty:
+            masks = [m | novel_pixels(n, nov) for m, n in zip(masks, photo_novelty, strict=True)]
+    novelties = list(zip(photo_novelty, render_novelty, strict=True)) if novelty_cue else None
     seconds["difference"] = time.perf_counter() - t0
     voted = cfg.stage in ("full", "3d")
     if cfg.residual.enabled and change_masks is None and baseline_photos is not None and voted:
@@ -347,11 +367,11 @@ def detect_changes(
     photos = [photo.float() for _, photo in views]
     if cfg.direction == "depth":
         _direction_by_depth(components, depths, shares, regions, cfg)
-    elif cfg.direction in ("contrast", "contrast+depth"):
-        _direction_by_contrast(components, masks, photos, renders, depths, shares, regions, cfg)
+    elif cfg.direction in VOTED_DIRECTIONS:
+        _direction_by_votes(components, masks, photos, renders, depths, novelties, shares, regions, cfg)
     objects = _masks(results, masks, components, shares, regions, cfg)
     if cfg.stage == "full" and cfg.hull_additions:
-        objects += _hull_additions(results, masks, components, depths, photos, objects, cfg)
+        objects += _hull_additions(results, masks, components, depths, photos, novelties, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
     if segmenter is not None:
         from scar3d_core.detect.validate import ValidateConfig, validate
@@ -435,7 +455,10 @@ def _region_shares(model: GaussianModel, results: list[ViewResult], regions: lis
     return [render_values(model, view.camera, values, cfg.raster)[0] for view in results]
 
 
-DIRECTIONS = ("depth", "contrast", "contrast+depth", "retention")
+DIRECTIONS = ("depth", "contrast", "contrast+depth", "novelty", "novelty+depth", "retention")
+NOVELTY_DIRECTIONS = ("novelty", "novelty+depth")
+VOTED_DIRECTIONS = ("contrast", "contrast+depth", *NOVELTY_DIRECTIONS)
+"""The cues that vote per mask component (`direction_vote`)."""
 VIEWPOINTS_OF = ("batch", "in-frame")
 
 
@@ -495,11 +518,18 @@ def depth_step(comp: Tensor, depth: Tensor, cfg: DetectConfig) -> float | None:
 
 
 def direction_vote(comp: Tensor, mask: Tensor, photo: Tensor, render: Tensor, depth: Tensor,
-                   cfg: DetectConfig) -> float | None:  # fmt: skip
-    """A component's vote for removal (> 0) or addition (< 0) under 'contrast' or 'contrast+depth'
-    (`contrast_gone`, plus `depth_weight` x (`depth_step` - `cfg.depth_step`))."""
-    vote = contrast_gone(comp, mask, photo, render, cfg)
-    if vote is None or cfg.direction != "contrast+depth":
+                   cfg: DetectConfig, novelty: tuple[Tensor, Tensor] | None = None
+                   ) -> float | None:  # fmt: skip
+    """A component's vote for removal (> 0) or addition (< 0) under a `VOTED_DIRECTIONS` cue:
+    `contrast_gone` or `novelty_gone` (novelty: the view's (photo, render) novelty maps [H, W]),
+    plus for '+depth' `depth_weight` x (`depth_step` - `cfg.depth_step`)."""
+    if cfg.direction in NOVELTY_DIRECTIONS:
+        if novelty is None:
+            raise ValueError(f"direction {cfg.direction!r} needs the view's novelty maps")
+        vote: float | None = novelty_gone(comp, *novelty, cfg.novelty_floor)
+    else:
+        vote = contrast_gone(comp, mask, photo, render, cfg)
+    if vote is None or not cfg.direction.endswith("+depth"):
         return vote
     step = depth_step(comp, depth, cfg)
     return vote if step is None else vote + cfg.depth_weight * (step - cfg.depth_step)
@@ -531,19 +561,34 @@ def contrast_gone(
     return math.log((contrast(render) + EPS_CONTRAST) / (contrast(photo) + EPS_CONTRAST))
 
 
-def _direction_by_contrast(components: list[tuple[Tensor, int]], masks: list[Tensor], photos: list[Tensor],
-                           renders: list[Tensor], depths: list[Tensor], shares: list[Tensor],
-                           regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
-    """Relabel regions: a removed object stands out from its surroundings in the baseline render, not
-    in the photo; an added one in the photo, not in the render (median of `direction_vote` over the
-    region's components in every view)."""
+def novelty_gone(comp: Tensor, photo_novelty: Tensor, render_novelty: Tensor, floor: float) -> float | None:
+    """log((mean render novelty + floor) / (mean photo novelty + floor)) over a mask component
+    ([H, W] bool; novelty maps [H, W], `difference.novelty_map`): > 0 when the render shows colours
+    there that the photo shows nowhere near (an object that is gone), < 0 when the photo does (one
+    that was added); None for an empty component."""
+    if not bool(comp.any()):
+        return None
+    gone = float(render_novelty[comp].mean()) + floor
+    added = float(photo_novelty[comp].mean()) + floor
+    return math.log(gone / added)
+
+
+def _direction_by_votes(components: list[tuple[Tensor, int]], masks: list[Tensor], photos: list[Tensor],
+                        renders: list[Tensor], depths: list[Tensor],
+                        novelties: list[tuple[Tensor, Tensor]] | None, shares: list[Tensor],
+                        regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
+    """Relabel regions by the median of `direction_vote` over the region's components in every view:
+    a removed object stands out (contrast) or shows colours (novelty) in the baseline render, not in
+    the photo; an added one in the photo, not in the render."""
     if not regions:
         return
     votes: list[list[float]] = [[] for _ in regions]
     areas_per_view = _region_areas(components, shares, regions, cfg, "component")
-    for areas, mask, photo, render, depth in zip(areas_per_view, masks, photos, renders, depths, strict=True):
+    per_view = zip(areas_per_view, masks, photos, renders, depths, strict=True)
+    for k, (areas, mask, photo, render, depth) in enumerate(per_view):
+        novelty = novelties[k] if novelties is not None else None
         for best, comp in areas:
-            gone = direction_vote(comp, mask, photo, render, depth, cfg)
+            gone = direction_vote(comp, mask, photo, render, depth, cfg, novelty)
             if gone is not None:
                 votes[best].append(gone)
     for region, values in zip(regions, votes, strict=True):
@@ -663,11 +708,13 @@ def _hull_additions(
     components: list[tuple[Tensor, int]],
     depths: list[Tensor],
     photos: list[Tensor],
+    novelties: list[tuple[Tensor, Tensor]] | None,
     objects: list[ChangeObject],
     cfg: DetectConfig,
 ) -> list[ChangeObject]:
     """Additions found by multi-view consistency among the components of M no region took (photos:
-    per view [H, W, 3]; the 'contrast' direction cue reads them)."""
+    per view [H, W, 3], novelties: per view (photo, render) novelty maps [H, W] or None; the voted
+    direction cues read them)."""
     accepted: list[tuple[int, Tensor, Tensor, bool]] = []  # (view, component mask, hull points, removal?)
     s = cfg.hull_stride
     for k, (view, (labels, count), depth) in enumerate(zip(results, components, depths, strict=True)):
@@ -694,8 +741,9 @@ def _hull_additions(
             z = view.camera.project(best)[1]
             if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen
                     and float(z.median()) < surface * (1 - cfg.depth_step)):  # fmt: skip
-                if cfg.direction in ("contrast", "contrast+depth"):
-                    vote = direction_vote(comp, masks[k], photos[k], view.render, depth, cfg)
+                if cfg.direction in VOTED_DIRECTIONS:
+                    novelty = novelties[k] if novelties is not None else None
+                    vote = direction_vote(comp, masks[k], photos[k], view.render, depth, cfg, novelty)
                     gone = vote is not None and vote > 0
                 else:
                     inside = depth[comp]

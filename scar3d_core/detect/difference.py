@@ -181,6 +181,13 @@ def novelty_mask(render: Tensor, photo: Tensor, config: DifferenceConfig) -> Ten
     if config.novelty_radius <= 0:
         return torch.zeros(h, w, dtype=torch.bool)
     novelty = novelty_map(render, photo, config.novelty_radius, config.novelty_sigma, config.novelty_scale)
+    return novel_pixels(novelty, config)
+
+
+def novel_pixels(novelty: Tensor, config: DifferenceConfig) -> Tensor:
+    """The novelty map [H, W] thresholded per view like D (one-sided: `novelty_k_sigma`,
+    `novelty_min`, D's peak floor), small components removed. -> [H, W] bool."""
+    h, w = novelty.shape
     rule = replace(config, k_sigma=config.novelty_k_sigma, min_threshold=config.novelty_min)
     eps, _ = thresholds(novelty, rule)
     return remove_small(novelty > eps, int(config.min_area_fraction * h * w))

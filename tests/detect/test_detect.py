@@ -120,6 +120,8 @@ CUES = [
     ("depth", "footprint"),
     ("contrast", "component"),
     ("contrast+depth", "component"),
+    ("novelty", "component"),
+    ("novelty+depth", "component"),
 ]
 
 
@@ -282,6 +284,34 @@ def test_contrast_says_which_image_holds_the_object() -> None:
     with pytest.raises(ValueError, match="unknown viewpoints_of"):
         blank = [(cam, torch.zeros(cam.height, cam.width, 3))]
         detect_changes(room, blank, DetectConfig(viewpoints_of="all"))
+
+
+def test_novelty_says_which_image_holds_the_object() -> None:
+    from scar3d_core.detect.detect import novelty_gone
+    from scar3d_core.detect.difference import novelty_map
+
+    gen = torch.Generator().manual_seed(0)
+    surface = 0.4 + 0.05 * torch.rand(40, 40, 3, generator=gen)  # a textured wall
+    with_object = surface.clone()
+    with_object[15:25, 15:25] = torch.tensor([0.9, 0.2, 0.6])
+    comp = torch.zeros(40, 40, dtype=torch.bool)
+    comp[14:26, 14:26] = True
+
+    def vote(photo: torch.Tensor, render: torch.Tensor) -> float | None:
+        photo_novelty = novelty_map(render, photo, radius=6, sigma=0.0)
+        render_novelty = novelty_map(photo, render, radius=6, sigma=0.0)
+        return novelty_gone(comp, photo_novelty, render_novelty, DetectConfig().novelty_floor)
+
+    gone, added = vote(photo=surface, render=with_object), vote(photo=with_object, render=surface)
+    assert gone is not None and gone > 1.0  # removal: only the render holds the object's colour
+    assert added is not None and added < -1.0
+    flat = torch.zeros(40, 40)
+    assert novelty_gone(torch.zeros_like(comp), flat, flat, 0.02) is None
+    cam, room, _ = _scene_with_object()
+    blank = [(cam, torch.zeros(cam.height, cam.width, 3))]
+    off = DetectConfig(direction="novelty", difference=DifferenceConfig(novelty_radius=0))
+    with pytest.raises(ValueError, match="novelty_radius"):
+        detect_changes(room, blank, off)
 
 
 def test_viewpoints_count_near_duplicate_cameras_once() -> None:
