@@ -6,7 +6,8 @@
    was added or removed.
 2. Vote on the baseline Gaussians with M (`voting.py`), select by the aggregated vote.
 3. Prune with the occlusion-aware centre test.
-4. Cluster the selected Gaussians into regions; a region's retention rate decides its direction.
+4. Cluster the selected Gaussians into regions; a direction cue labels each (`DetectConfig.direction`:
+   colour novelty by default, the paper's retention rate as an option).
 5. Per view: a removal region's mask is the share of the pixel rendered by its surviving
    Gaussians (occlusion included) together with the components of M it supports; an addition's
    mask is the components of M its selected Gaussians support (their share of the pixel: the
@@ -133,17 +134,16 @@ class DetectConfig:
     as `min_view_angle` 0 does; so 'batch' is the default (docs/detection.md)."""
     removal_margin: int = 2
     """Pixels of M within this distance of a removal mask are not additions."""
-    direction: str = "depth"
-    """How a region's direction is decided: 'depth' (ours: in the baseline render, is the changed
-    area nearer than its surroundings, i.e. an object that is gone?), 'contrast' (ours: does the
-    changed area stand out from its surroundings more in the baseline render, an object that is
-    gone, or in the photo, one that was added?), 'contrast+depth' (both, `depth_weight`),
-    'novelty' (ours: does the render show colours there that the photo shows nowhere near, or the
-    photo colours the render does not? needs `difference.novelty_radius` > 0), 'novelty+depth', or
-    'retention' (the paper's retention rate after pruning). Measured 2026-12-17 (docs/detection.md):
-    objects labelled right on the standard suite, depth 0.71 / contrast 0.89 of 28; changed pixels
-    labelled right on the path-traced dev scene, depth 0.95 / contrast 0.45 / contrast+depth 0.62
-    (a removal uncovering clutter contrasts more in the photo), so 'depth' stays the default."""
+    direction: str = "novelty"
+    """How a region's direction is decided: 'novelty' (ours: does the baseline render show colours
+    in the changed area that the photo shows nowhere near -- an object that is gone -- or the photo
+    colours the render does not -- one that was added? needs `difference.novelty_radius` > 0),
+    'depth' (ours: in the baseline render, is the changed area nearer than its surroundings?),
+    'contrast' (ours: does it stand out from its surroundings more in the render or in the photo?),
+    'contrast+depth' and 'novelty+depth' (with `depth_weight`), or 'retention' (the paper's retention
+    rate after pruning). Twelfth session, same baselines (docs/detection.md): objects labelled right
+    on the standard suite, novelty 1.00 of 27 / depth 0.69 of 26; changed pixels labelled right on
+    the path-traced dev scene, novelty 0.94 / depth 0.75 / novelty+depth 0.75."""
     contrast_gap: int = 2
     """'contrast': pixels between a mask component and the ring around it (`ring_width` wide) whose
     colour it is compared with; masked pixels are left out of the ring."""
@@ -259,6 +259,16 @@ def detect_changes(
             post view as references (`config.reference`); None compares with the render only.
     """
     cfg = config or DetectConfig()
+    if cfg.direction not in DIRECTIONS:
+        raise ValueError(f"unknown direction cue {cfg.direction!r}: use one of {', '.join(DIRECTIONS)}")
+    if cfg.direction in NOVELTY_DIRECTIONS and cfg.difference.novelty_radius <= 0:
+        raise ValueError(f"direction {cfg.direction!r} reads colour novelty: set difference.novelty_radius")
+    if cfg.depth_area not in DEPTH_AREAS:
+        raise ValueError(f"unknown depth area {cfg.depth_area!r}: use 'component' or 'footprint'")
+    if cfg.viewpoints_of not in VIEWPOINTS_OF:
+        raise ValueError(
+            f"unknown viewpoints_of {cfg.viewpoints_of!r}: use one of {', '.join(VIEWPOINTS_OF)}"
+        )
     report = progress or (lambda stage, fraction: None)
     enc = encoder or make_encoder(cfg.encoder, cfg.encoder_model)
     seconds: dict[str, float] = {}
@@ -285,8 +295,6 @@ def detect_changes(
         raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
     nov = cfg.difference
     novelty_cue = cfg.direction in NOVELTY_DIRECTIONS
-    if novelty_cue and nov.novelty_radius <= 0:
-        raise ValueError(f"direction {cfg.direction!r} reads colour novelty: set difference.novelty_radius")
     m1s, m2s = [], []
     photo_novelty, render_novelty = [], []  # per view [H, W]; filled only when something reads them
     pairs = zip(views, features, ref_features, renders, strict=True)
@@ -356,12 +364,6 @@ def detect_changes(
     seconds["pruning"] = time.perf_counter() - t0
     report("masks", 0.8)
     t0 = time.perf_counter()
-    if cfg.direction not in DIRECTIONS:
-        raise ValueError(f"unknown direction cue {cfg.direction!r}: use one of {', '.join(DIRECTIONS)}")
-    if cfg.viewpoints_of not in VIEWPOINTS_OF:
-        raise ValueError(
-            f"unknown viewpoints_of {cfg.viewpoints_of!r}: use one of {', '.join(VIEWPOINTS_OF)}"
-        )
     shares = _region_shares(model, results, regions, cfg)
     components = [label(m) for m in masks]
     photos = [photo.float() for _, photo in views]
@@ -457,6 +459,7 @@ def _region_shares(model: GaussianModel, results: list[ViewResult], regions: lis
 
 DIRECTIONS = ("depth", "contrast", "contrast+depth", "novelty", "novelty+depth", "retention")
 NOVELTY_DIRECTIONS = ("novelty", "novelty+depth")
+DEPTH_AREAS = ("component", "footprint")
 VOTED_DIRECTIONS = ("contrast", "contrast+depth", *NOVELTY_DIRECTIONS)
 """The cues that vote per mask component (`direction_vote`)."""
 VIEWPOINTS_OF = ("batch", "in-frame")
@@ -467,7 +470,7 @@ def _region_areas(components: list[tuple[Tensor, int]], shares: list[Tensor], re
     """Per view, the (region index, [H, W] bool area) pairs a direction cue looks at: 'component',
     each component of M some region supports, for the region that renders most of it; 'footprint',
     where each region's selected Gaussians render at least `mask_share` of the pixel."""
-    if area not in ("component", "footprint"):
+    if area not in DEPTH_AREAS:
         raise ValueError(f"unknown depth area {area!r}: use 'component' or 'footprint'")
     out = []
     for (labels, count), all_shares in zip(components, shares, strict=True):
