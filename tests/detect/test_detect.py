@@ -262,15 +262,22 @@ def test_a_change_seen_in_one_view_only_is_dropped() -> None:
     assert not two.objects and all(not bool(v.change.any()) for v in two.views)
 
 
-def test_contrast_says_which_image_holds_the_object() -> None:
-    from scar3d_core.detect.detect import contrast_gone
-
+def _wall_with_object() -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A textured wall [40, 40, 3], the same with a magenta square on it, and a mask component
+    [40, 40] a little wider than the square."""
     gen = torch.Generator().manual_seed(0)
-    surface = 0.4 + 0.05 * torch.rand(40, 40, 3, generator=gen)  # a textured wall
+    surface = 0.4 + 0.05 * torch.rand(40, 40, 3, generator=gen)
     with_object = surface.clone()
     with_object[15:25, 15:25] = torch.tensor([0.9, 0.2, 0.6])
     comp = torch.zeros(40, 40, dtype=torch.bool)
-    comp[14:26, 14:26] = True  # the mask is a little wider than the object
+    comp[14:26, 14:26] = True
+    return surface, with_object, comp
+
+
+def test_contrast_says_which_image_holds_the_object() -> None:
+    from scar3d_core.detect.detect import contrast_gone
+
+    surface, with_object, comp = _wall_with_object()
     cfg = DetectConfig(direction="contrast")
     gone = contrast_gone(comp, comp, photo=surface, render=with_object, cfg=cfg)
     added = contrast_gone(comp, comp, photo=with_object, render=surface, cfg=cfg)
@@ -290,12 +297,7 @@ def test_novelty_says_which_image_holds_the_object() -> None:
     from scar3d_core.detect.detect import novelty_gone
     from scar3d_core.detect.difference import novelty_map
 
-    gen = torch.Generator().manual_seed(0)
-    surface = 0.4 + 0.05 * torch.rand(40, 40, 3, generator=gen)  # a textured wall
-    with_object = surface.clone()
-    with_object[15:25, 15:25] = torch.tensor([0.9, 0.2, 0.6])
-    comp = torch.zeros(40, 40, dtype=torch.bool)
-    comp[14:26, 14:26] = True
+    surface, with_object, comp = _wall_with_object()
 
     def vote(photo: torch.Tensor, render: torch.Tensor) -> float | None:
         photo_novelty = novelty_map(render, photo, radius=6, sigma=0.0)
