@@ -294,7 +294,12 @@ def detect_changes(
     elif cfg.difference.pca != "pair":
         raise ValueError(f"unknown PCA mode {cfg.difference.pca!r}: use 'pair' or 'batch'")
     nov = cfg.difference
-    novelty_cue = cfg.direction in NOVELTY_DIRECTIONS
+    # The 2D rows return before any direction cue runs, so they never read the render's novelty.
+    novelty_cue = cfg.direction in NOVELTY_DIRECTIONS and cfg.stage in ("full", "3d")
+
+    def novelty(render: Tensor, photo: Tensor) -> Tensor:
+        return novelty_map(render, photo, nov.novelty_radius, nov.novelty_sigma, nov.novelty_scale)
+
     m1s, m2s = [], []
     photo_novelty, render_novelty = [], []  # per view [H, W]; filled only when something reads them
     pairs = zip(views, features, ref_features, renders, strict=True)
@@ -308,11 +313,9 @@ def detect_changes(
         m1s.append(m1)
         m2s.append(m2)
         if nov.novelty_radius > 0 and (change_masks is None or novelty_cue):
-            photo_novelty.append(novelty_map(ren, photo.float(), nov.novelty_radius, nov.novelty_sigma,
-                                             nov.novelty_scale))  # fmt: skip
+            photo_novelty.append(novelty(ren, photo.float()))
         if novelty_cue:  # the render's colours the photo shows nowhere near: what is gone
-            render_novelty.append(novelty_map(photo.float(), ren, nov.novelty_radius, nov.novelty_sigma,
-                                              nov.novelty_scale))  # fmt: skip
+            render_novelty.append(novelty(photo.float(), ren))
     masks = change_masks
     if masks is None:
         masks = [a | b for a, b in zip(m1s, m2s, strict=True)]
