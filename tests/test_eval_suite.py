@@ -43,6 +43,10 @@ def test_control_batches_and_update_rows_get_their_own_tables() -> None:
             "baseline": {"psnr": 20.0, "ssim": 0.8, "crop_psnr": 15.0, "unchanged_psnr": 25.0},
             "ours": {"psnr": 24.0, "ssim": 0.9, "crop_psnr": 21.0, "unchanged_psnr": 25.1},
         },  # fmt: skip
+        "walk_scores": {
+            "baseline": {"psnr": 27.0, "ssim": 0.85, "unchanged_psnr": 27.5},
+            "ours": {"psnr": 27.5, "ssim": 0.86, "crop_psnr": 22.0, "unchanged_psnr": 27.5},
+        },  # fmt: skip
         "seconds": {"baseline": 0.0, "ours": 30.0},
         "second_batch_objects": 0,
         "second_batch_objects_on_baseline": 2,
@@ -57,10 +61,14 @@ def test_control_batches_and_update_rows_get_their_own_tables() -> None:
     result["means"] = {"full": _mean([scored])}
     result["single"] = {"full": _mean([scored])}
     result["update_means"] = _update_means([update])
+    result["update_walk_means"] = _update_means([update], "walk_scores")
     text = markdown(result)
     assert "| room0_none | 8/8 | 0.10% / 0 |" in text
     assert "| room0_insert1 | 8/8 | 0.50 / 0.25 |" in text
     assert "| ours (local update) | 24.00 | 0.900 | 21.00 | 25.10 | 30 | 30.30 / 0.939 |" in text
+    walk = text.split("held-out walk views", 1)[1]
+    assert "| ours (local update) | 27.50 | 0.860 | 22.00 | 27.50 | 30 | 30.30 / 0.939 |" in walk
+    assert "| G_pre (no update) | 27.00 | 0.850 | nan | 27.50 | 0 |" in walk
     assert "0.0 change objects per scenario (against G_pre: 2.0)" in text
 
 

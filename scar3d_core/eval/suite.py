@@ -166,6 +166,9 @@ def evaluate_suite(
     with_update = [e["update"] for e in scored.values() if "update" in e]
     if with_update:
         out["update_means"] = _update_means(with_update)
+        walk = _update_means(with_update, "walk_scores")
+        if walk:
+            out["update_walk_means"] = walk
     return out
 
 
@@ -222,13 +225,18 @@ def _target_scores(
     return scores
 
 
-def _update_means(entries: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
-    """Per update row the mean of each score over scenarios, and the second-batch object counts."""
-    rows = list(entries[0]["scores"])
+def _update_means(entries: list[dict[str, Any]], views: str = "scores") -> dict[str, dict[str, float]]:
+    """Per update row the mean of each score over scenarios, and the second-batch object counts.
+
+    `views`: which held-out views' scores, "scores" (the test views) or "walk_scores"."""
+    entries = [e for e in entries if views in e]
+    if not entries:
+        return {}
+    rows = list(entries[0][views])
     means: dict[str, dict[str, float]] = {}
     for row in rows:
-        keys = sorted({k for e in entries for k in e["scores"].get(row, {})})
-        means[row] = {k: float(np.nanmean([e["scores"][row].get(k, np.nan) for e in entries])) for k in keys}
+        keys = sorted({k for e in entries for k in e[views].get(row, {})})
+        means[row] = {k: float(np.nanmean([e[views][row].get(k, np.nan) for e in entries])) for k in keys}
         means[row]["seconds"] = float(np.mean([e["seconds"].get(row, 0.0) for e in entries]))
     means["second_batch"] = {
         "objects": float(np.mean([e.get("second_batch_objects", np.nan) for e in entries])),
@@ -327,13 +335,9 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def update_markdown(result: dict[str, Any]) -> list[str]:
-    """The scene-update table: means over the scenarios run with an update."""
-    means = result["update_means"]
-    n = sum(1 for e in result["scenarios"].values() if "update" in e)
+def _update_table(means: dict[str, dict[str, float]]) -> list[str]:
+    """One scene-update table: a row per update row that ran."""
     lines = [
-        f"Scene update, held-out post-change test views, mean over {n} scenarios (LPIPS {LPIPS_NOTE}):",
-        "",
         "| row | PSNR | SSIM | crop PSNR | unchanged-pixel PSNR | s / batch | paper PSNR / SSIM |",
         "|---|---|---|---|---|---|---|",
     ]
@@ -346,6 +350,24 @@ def update_markdown(result: dict[str, Any]) -> list[str]:
                 f"| {label} | {m['psnr']:.2f} | {m['ssim']:.3f} | {crop:.2f} | {unchanged:.2f} | "
                 f"{m['seconds']:.0f} | {UPDATE_PAPER.get(row, '-')} |"
             )
+    return lines
+
+
+def update_markdown(result: dict[str, Any]) -> list[str]:
+    """The scene-update tables: means over the scenarios run with an update, on the test views and
+    (where the scenarios have them) on the walk views."""
+    means = result["update_means"]
+    n = sum(1 for e in result["scenarios"].values() if "update" in e)
+    lines = [
+        f"Scene update, held-out post-change test views (aimed at the changes), mean over {n} scenarios "
+        f"(LPIPS {LPIPS_NOTE}):",
+        "",
+        *_update_table(means),
+    ]
+    if "update_walk_means" in result:
+        lines += ["", "The same rows on the held-out walk views (halfway between cameras of the pre-change "
+                  "walk, post-change state: full-scene novel views):", "",
+                  *_update_table(result["update_walk_means"])]  # fmt: skip
     second = means["second_batch"]
     lines += [
         "",

@@ -1,10 +1,13 @@
-"""Scoring the scene update on a synthetic scenario's held-out post-change test views.
+"""Scoring the scene update on a synthetic scenario's held-out post-change views.
 
 Rows: the baseline G_pre as it is, ours (`update_scene` with the batch's detection), Post-on-Pre
-and Mixed (`update/compare.py`). Per test view: PSNR and SSIM of the full image, PSNR of the
-change-centric crop (the box around the ground-truth change, plus a margin) and PSNR of the
-unchanged pixels (no changed object there, and a margin around them). LPIPS needs network
-weights that cannot be downloaded here; it is not computed (`lpips` says why).
+and Mixed (`update/compare.py`). Two sets of held-out views, both in the post-change state: the
+test views (aimed at the changes from the post views' range) and, where the scenario has them,
+the walk views (halfway between cameras of the pre-change walk: full-scene novel views). Per
+view: PSNR and SSIM of the full image, PSNR of the change-centric crop (the box around the
+ground-truth change, plus a margin) and PSNR of the unchanged pixels (no changed object there,
+and a margin around them). LPIPS needs network weights that cannot be downloaded here; it is not
+computed (`lpips` says why).
 A second batch -- the test views, which show the post-change scene -- is then run against the
 updated scene: nothing should be found where the update got it right.
 """
@@ -78,25 +81,29 @@ def score_model(model: GaussianModel, cameras: list[Camera], photos: list[Tensor
     return {k: float(np.mean(v)) for k, v in per.items()}
 
 
+def _held_out(scene: SyntheticScene, cameras: dict[str, Camera], split: str
+              ) -> tuple[list[Camera], list[Tensor], list[Tensor]]:  # fmt: skip
+    """Cameras, photos [H, W, 3] and ground-truth change masks [H, W] bool of one held-out split."""
+    names = scene.splits.get(split, [])
+    photos = [scene.image(n) for n in names]
+    changes = [add | rem for add, rem in (scene.masks(n) for n in names)]
+    return [cameras[n] for n in names], photos, changes
+
+
 def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[str, Camera],
                     detection: DetectionResult, photos: list[Tensor], config: UpdateEvalConfig | None = None,
                     say: Callable[[str], None] | None = None) -> dict[str, Any]:  # fmt: skip
     """Run and score the update rows for one scenario.
 
     Args:
-        test_cameras: the scenario's test cameras in the bundle's frame, by view name.
+        test_cameras: the scenario's cameras in the bundle's frame, by view name (its test and
+            walk views at least).
         detection: the batch's detection (its views in the order of `photos`, the post photos).
     """
     cfg = config or UpdateEvalConfig()
     tell = say or (lambda text: None)
-    names = scene.splits["test"]
-    cams = [test_cameras[n] for n in names]
-    truth = [load_image(scene.root / "test" / "images" / f"{n}.png") for n in names]
-    changes = [
-        (load_image(scene.root / "test" / "masks" / f"{n}_addition.png")[..., 0] > 0.5)
-        | (load_image(scene.root / "test" / "masks" / f"{n}_removal.png")[..., 0] > 0.5)
-        for n in names
-    ]
+    cams, truth, changes = _held_out(scene, test_cameras, "test")
+    walk = _held_out(scene, test_cameras, "walk")
     post_cams = [v.camera for v in detection.views]
     models: dict[str, GaussianModel] = {}
     seconds: dict[str, float] = {}
@@ -125,6 +132,8 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
         tell(f"  update {row}: {seconds[row]:.0f} s")
     scores = {row: score_model(m, cams, truth, changes, cfg) for row, m in models.items()}
     out: dict[str, Any] = {"scores": scores, "seconds": seconds, "lpips": LPIPS_NOTE, **extra}
+    if walk[0]:
+        out["walk_scores"] = {row: score_model(m, *walk, cfg) for row, m in models.items()}
     if "ours" in models:  # a second batch of the post-change scene against the updated one
         second = detect_changes(models["ours"], list(zip(cams, truth, strict=True)), DetectConfig())
         out["second_batch_objects"] = len(second.objects)

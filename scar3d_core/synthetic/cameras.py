@@ -28,6 +28,10 @@ class CameraConfig:
     """Sparse post-change views."""
     test_views: int = 4
     """Held-out post-change views for novel-view evaluation."""
+    walk_views: int = 4
+    """Held-out views along the pre-change walk, each halfway between two of its cameras and shown in
+    the post-change state: full-scene novel views (the paper's "full scenes") for scoring the scene
+    update, where the test views aim at the changes from the post views' range."""
     eye_height: float = 1.55
     """Mean camera height of the walk."""
     walk_radius: float = 0.6
@@ -161,6 +165,24 @@ def targeted_views(
         if cam is None:  # nowhere clear near the target: look at it from the room's centre
             cam = _camera(np.array([0.0, 0.0, cfg.eye_height]), target, cfg, name)
         cams.append(cam)
+    return cams
+
+
+def walk_views(pre: list[Camera], count: int, cfg: CameraConfig) -> list[Camera]:
+    """`count` cameras spread evenly along the walk `pre`, each halfway between two neighbours.
+
+    The eye is the midpoint of the two centres and the gaze the mean of their viewing directions,
+    so each view lies inside the walk's coverage but is none of its cameras.
+    """
+    cams: list[Camera] = []
+    n = len(pre)
+    for k in range(count if n >= 2 else 0):
+        i = int((k + 0.5) * n / count) % n
+        a, b = pre[i], pre[(i + 1) % n]
+        eye = 0.5 * (a.center.double() + b.center.double())
+        gaze = a.rotation.double()[2] + b.rotation.double()[2]  # rows of R: the camera's axes in the world
+        pose = look_at(eye, eye + gaze / gaze.norm())
+        cams.append(Camera.from_fov(cfg.width, cfg.height, cfg.fov_x_deg, pose, name=f"walk_{k:04d}"))
     return cams
 
 

@@ -17,7 +17,8 @@ from scar3d_core.errors import Scar3dError
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image
 
-SPLITS = ("pre", "post", "test")
+SPLITS = ("pre", "post", "test", "walk")
+"""Views of a scenario: the baseline's walk, the batch, the targeted test views, the held-out walk views."""
 
 
 class DatasetError(Scar3dError):
@@ -46,7 +47,7 @@ class SyntheticScene:
         return load_image(self.image_path(name))
 
     def masks(self, name: str) -> tuple[Tensor, Tensor]:
-        """(addition, removal) bool [H, W] of a post or test view."""
+        """(addition, removal) bool [H, W] of a post, test or walk view."""
         split = self.split_of(name)
         if split == "pre":
             raise DatasetError(f"{name} is a pre-change view: it has no change masks")

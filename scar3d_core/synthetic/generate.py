@@ -13,7 +13,7 @@ from PIL import Image
 
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.colmap import write_colmap_text
-from scar3d_core.synthetic.cameras import CameraConfig, covered_by, pre_walk, targeted_views
+from scar3d_core.synthetic.cameras import CameraConfig, covered_by, pre_walk, targeted_views, walk_views
 from scar3d_core.synthetic.changes import ChangeConfig, make_changes
 from scar3d_core.synthetic.layout import Layout, LayoutConfig, make_layout
 from scar3d_core.synthetic.scene import SceneState, render_view
@@ -154,13 +154,14 @@ def generate_scenario(
     test_cams = targeted_views(
         layout, targets, cfg.cameras.test_views, rng, cfg.cameras, "test", shows_change
     )
+    walk_cams = walk_views(pre_cams, cfg.cameras.walk_views, cfg.cameras)
 
-    for name in ("pre", "post", "test"):
+    for name in ("pre", "post", "test", "walk"):
         (out / name / "images").mkdir(parents=True, exist_ok=True)
     for cam, image in zip(pre_cams, pre, strict=True):
         _save_png(out / "pre" / "images" / f"{cam.name}.png", image)
     truth: dict[str, dict[str, float]] = {}
-    for split, cams in (("post", post_cams), ("test", test_cams)):
+    for split, cams in (("post", post_cams), ("test", test_cams), ("walk", walk_cams)):
         for i, cam in enumerate(cams):
             after = render_view(post_state, cam, cfg.supersample, True, cfg.shadows)
             before = render_view(layout.state, cam, shade=False)
@@ -178,7 +179,10 @@ def generate_scenario(
                 progress(i + 1, len(cams), f"{split} views")
 
     all_cams = (
-        [(c, "pre") for c in pre_cams] + [(c, "post") for c in post_cams] + [(c, "test") for c in test_cams]
+        [(c, "pre") for c in pre_cams]
+        + [(c, "post") for c in post_cams]
+        + [(c, "test") for c in test_cams]
+        + [(c, "walk") for c in walk_cams]
     )
     cameras_json = {c.name: {**c.to_dict(), "split": split} for c, split in all_cams}
     (out / "cameras.json").write_text(json.dumps(cameras_json, indent=1))

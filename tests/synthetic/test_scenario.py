@@ -26,7 +26,7 @@ from scar3d_core.synthetic.layout import make_layout
 
 SMALL_CAMERA = Camera.from_fov(96, 72, 70.0, torch.eye(4, dtype=torch.float64))
 SMALL = ScenarioConfig(
-    cameras=CameraConfig(width=96, height=72, pre_views=6, post_views=3, test_views=2),
+    cameras=CameraConfig(width=96, height=72, pre_views=6, post_views=3, test_views=2, walk_views=2),
     supersample=1,
     shadows=False,
 )
@@ -77,7 +77,7 @@ def test_masks_lie_inside_the_changed_objects_boxes(translated: Path) -> None:
 
 def test_files_cameras_and_colmap_model(translated: Path) -> None:
     scene = load_scene(translated)
-    assert [len(scene.splits[s]) for s in ("pre", "post", "test")] == [6, 3, 2]
+    assert [len(scene.splits[s]) for s in ("pre", "post", "test", "walk")] == [6, 3, 2, 2]
     image = scene.image(scene.splits["pre"][0])
     assert image.shape == (72, 96, 3) and image.std() > 0.02
     truth = scene.truth(scene.splits["post"][0])
@@ -87,6 +87,24 @@ def test_files_cameras_and_colmap_model(translated: Path) -> None:
         other = colmap[f"{scene.split_of(name)}/images/{name}.png"]
         assert torch.allclose(other.cam_from_world, cam.cam_from_world, atol=1e-9)
         assert other.fx == pytest.approx(cam.fx)
+
+
+def test_walk_views_lie_between_neighbouring_walk_cameras(translated: Path) -> None:
+    scene = load_scene(translated)
+    pre = scene.split_cameras("pre")
+    centres = torch.stack([c.center for c in pre])
+    for cam in scene.split_cameras("walk"):
+        dist = (centres - cam.center).norm(dim=1)
+        near = dist.argsort()[:2]
+        assert dist.min() > 1e-3, "a walk view is none of the walk's cameras"
+        # Halfway between its two nearest walk cameras, which are neighbours on the walk.
+        assert int((near[0] - near[1]).abs()) in (1, len(pre) - 1)
+        mid = centres[near].mean(0)
+        assert (cam.center - mid).norm() < 1e-6
+        gaze = pre[int(near[0])].rotation[2] + pre[int(near[1])].rotation[2]
+        assert torch.allclose(cam.rotation[2], gaze / gaze.norm(), atol=1e-6)
+        addition, removal = scene.masks(cam.name)
+        assert addition.shape == (72, 96) and scene.image(cam.name).shape == (72, 96, 3)
 
 
 def test_same_seed_same_bytes(tmp_path: Path, translated: Path) -> None:
