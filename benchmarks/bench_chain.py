@@ -7,11 +7,15 @@ change, photographed from the same cameras, detected on version 1 and on the las
 
     python benchmarks/bench_chain.py --work /tmp/chain [--steps 20] [--iterations 1500]
         [--write docs/benchmarks.md] [--keep] [--probes-only] [--config pipeline.json]
+        [--also pipeline.json]
 
 The pipeline runs as a batch job runs it (scar3d_core.pipeline.detect_batch, update_bundle) with
 the default configuration, or the PipelineConfig JSON of `--config` (the service's
 `pipeline_config` file: e.g. {"detect": {"min_view_angle": 0}}); versions are stored with
-service.versionstore as the service stores them.
+service.versionstore as the service stores them. `--also` detects every step's batch a second time,
+with another PipelineConfig, on the same version, and scores it beside the first (the chain goes on
+from the first configuration's update): two detection configurations compared on one chain, where
+two runs would differ by their baselines alone (training is not bit-for-bit repeatable).
 """
 
 from __future__ import annotations
@@ -148,11 +152,11 @@ def _stored_bytes(root: Path) -> int:
     return sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
 
 
-def _run_steps(
-    work: Path, chain: Path, doc: dict, gt: dict[str, Camera], cfg: PipelineConfig, steps: int, keep: bool
-) -> tuple[list[dict], float, Path]:
+def _run_steps(work: Path, chain: Path, doc: dict, gt: dict[str, Camera], cfg: PipelineConfig, steps: int,
+               keep: bool, also: PipelineConfig | None = None) -> tuple[list[dict], float, Path]:  # fmt: skip
     """Detect, update and store every step's batch, from version 1 (`work`/v1) on: the table's
-    rows, version 1's unchanged-region PSNR, and the last version's folder."""
+    rows, version 1's unchanged-region PSNR, and the last version's folder. With `also`, each
+    batch is detected and scored once more with that configuration (not used for the update)."""
     tests = doc["tests"]
     bundle = work / "v1"
     first_bundle = load_bundle(bundle)
@@ -190,6 +194,18 @@ def _run_steps(
                          "detect_s": round(time.perf_counter() - t, 1), "update_s": 0.0})  # fmt: skip
             continue
         detect_s = time.perf_counter() - t
+        also_row: dict[str, float] = {}
+        if also is not None:
+            side = work / f"also{k}"
+            shutil.rmtree(side, ignore_errors=True)
+            try:
+                _, also_detection, also_scores = _scored_detection(bundle, images, masks, side, also)
+                also_row = {"also_f1": also_scores.f1, "also_iou": also_scores.iou,
+                            "also_objects": len(also_detection.objects)}  # fmt: skip
+            except Scar3dError as exc:
+                print(f"step {k}, second configuration: {exc}", flush=True)
+                also_row = {"also_f1": 0.0, "also_iou": 0.0, "also_objects": 0}
+            shutil.rmtree(side, ignore_errors=True)
         reg = registration_errors(load_bundle(bundle), regs, gt)
         # The same photos against version 1: what the chain (and its folds) changed about registration.
         on_v1 = sum(r.registered for r in register_batch(first_bundle, images, cfg.localize))
@@ -212,8 +228,8 @@ def _run_steps(
                "unchanged_psnr": photo_db, "psnr_vs_v1": first_db, "new_bytes": stored.new_bytes,
                "stored_bytes": total, "bound_bytes": bound, "objects": len(detection.objects),
                "detect_s": round(detect_s, 1), "update_s": round(update_s, 1)}  # fmt: skip
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+        rows.append({**row, **also_row})
+        print(json.dumps(rows[-1]), flush=True)
         if not keep:
             if bundle.name != "v1":
                 shutil.rmtree(bundle, ignore_errors=True)
@@ -240,6 +256,12 @@ def main() -> None:
         help="PipelineConfig JSON for every step and probe (default: the default configuration)",
     )
     parser.add_argument(
+        "--also",
+        type=Path,
+        default=None,
+        help="a second PipelineConfig JSON: each step's batch is also detected with it and scored",
+    )
+    parser.add_argument(
         "--probes-only",
         action="store_true",
         help="only detect the chain's probes, on version 1 and on the last version a --keep run left",
@@ -258,6 +280,7 @@ def main() -> None:
         for name, entry in json.loads((chain / "cameras.json").read_text()).items()
     }
     cfg = load_config(PipelineConfig, args.config)
+    also = load_config(PipelineConfig, args.also) if args.also else None
     tests = doc["tests"]
     bundle = work / "v1"
     if not (bundle / "manifest.json").exists():
@@ -280,7 +303,7 @@ def main() -> None:
         if not (last / "manifest.json").exists():
             sys.exit(f"{last} is missing: --probes-only needs the kept versions of a --keep run")
     else:
-        rows, base_photo, last = _run_steps(work, chain, doc, gt, cfg, args.steps, args.keep)
+        rows, base_photo, last = _run_steps(work, chain, doc, gt, cfg, args.steps, args.keep, also)
     probes = _probe_rows(work, chain, doc, last, cfg)
     (work / "chain_results.json").write_text(
         json.dumps({"base_unchanged_psnr": base_photo, "rows": rows, "probes": probes}, indent=1)
@@ -311,6 +334,24 @@ def main() -> None:
         "| vs v1 | new bytes | stored | bound | s detect / update |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    if any("also_f1" in r for r in rows):
+        lines += [
+            "",
+            f"Each batch detected once more with `{args.also.name if args.also else '--also'}` "
+            + (f"({json.dumps(json.loads(args.also.read_text()))}) " if args.also else "")
+            + "on the same version (not used for the update):",
+            "",
+            "| step | change | F1 / IoU | objects | F1 / IoU, second configuration | objects |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in rows:
+            if "also_f1" in r:
+                lines.append(
+                    f"| {r['step']} | {r['change']} | {r['f1']:.2f} / {r['iou']:.2f} | {r['objects']} | "
+                    f"{r['also_f1']:.2f} / {r['also_iou']:.2f} | {r['also_objects']} |"
+                )
+        means = [float(np.mean([r[k] for r in rows if "also_f1" in r])) for k in ("f1", "also_f1")]
+        lines += ["", f"Mean step F1: {means[0]:.3f}, second configuration {means[1]:.3f}."]
     for r in rows:
         lines.append(
             f"| {r['step']} | {r['change']} | {r['f1']:.2f} | {r['iou']:.2f} | {r['registered']} "
