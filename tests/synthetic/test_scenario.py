@@ -216,3 +216,28 @@ def test_a_control_scenario_changes_nothing(tmp_path: Path) -> None:
 
     assert all(not np.array(Image.open(m)).any() for m in masks)
     assert set(get_suite("nochange")) == {"room0_none", "room1_none", "room2_none"}
+
+
+def test_the_update_is_scored_on_the_walk_views_too(translated: Path) -> None:
+    from types import SimpleNamespace
+
+    from scar3d_core.eval.update_eval import UpdateEvalConfig, evaluate_update
+    from scar3d_core.render import rasterize
+    from scar3d_core.scene.random_scene import surface_scene
+
+    scene = load_scene(translated)
+    model = surface_scene(300, scene.split_cameras("walk")[0])
+    bundle, detection = SimpleNamespace(model=model), SimpleNamespace(views=[])
+    cfg = UpdateEvalConfig(rows=("baseline",))
+    out = evaluate_update(bundle, scene, scene.cameras, detection, [], cfg)  # type: ignore[arg-type]
+    expected = []
+    for cam in scene.split_cameras("walk"):
+        with torch.no_grad():
+            image = rasterize(model, cam).color.clamp(0, 1)
+        mse = float(((image - scene.image(cam.name)) ** 2).mean())
+        expected.append(-10 * math.log10(mse))
+    assert out["walk_scores"]["baseline"]["psnr"] == pytest.approx(np.mean(expected), abs=1e-4)
+    assert out["scores"]["baseline"]["psnr"] != pytest.approx(out["walk_scores"]["baseline"]["psnr"])
+    # A scenario folder from before the walk views: scored on its test views alone.
+    older = replace(scene, splits={k: v for k, v in scene.splits.items() if k != "walk"})
+    assert "walk_scores" not in evaluate_update(bundle, older, scene.cameras, detection, [], cfg)  # type: ignore[arg-type]
