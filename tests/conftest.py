@@ -42,8 +42,8 @@ def synthetic_site(tmp_path_factory: pytest.TempPathFactory) -> SyntheticSite:
     with FileLock(str(root) + ".lock"):
         if not (root / "bundle" / "manifest.json").is_file():
             shutil.rmtree(root, ignore_errors=True)  # a build that was interrupted
-            config = replace(ScenarioConfig(layout_seed=1, change="remove", objects=1),
-                             cameras=CameraConfig(pre_views=30, post_views=4, test_views=0))  # fmt: skip
+            cameras = CameraConfig(pre_views=30, post_views=4, test_views=0, walk_views=0)
+            config = replace(ScenarioConfig(layout_seed=1, change="remove", objects=1), cameras=cameras)
             scene = load_scene(generate_scenario(root / "scene", config))
             train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
             build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))

@@ -186,14 +186,16 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     config.write_text(json.dumps({"residual": {"enabled": False}, "stage": "3d"}))
     other = ["detect", str(bundle.root), str(scene.root / "post" / "images"), "--out", str(tmp_path / "r2")]
     # Masks at extra cameras: the scene's cameras.json is in its own frame and lists the baseline's
-    # views, so --align-targets maps it; its other entries (the post views' true cameras) are the targets.
+    # views, so --align-targets maps it; its other entries (the post, test and walk views' true cameras)
+    # are the targets.
     targets = ["--targets", str(scene.root / "cameras.json"), "--align-targets"]
     with_config = CliRunner().invoke(app, other + ["--config", str(config), "--stage", "full", *targets])
     assert with_config.exit_code == 0, with_config.output
     summary = with_config.output.splitlines()[-1]
     assert "residual" not in summary and "pruning" in summary and "targets" in summary, with_config.output
     r2 = json.loads((tmp_path / "r2" / "result.json").read_text())
-    assert sorted(t["name"] for t in r2["targets"]) == sorted(scene.splits["post"])
+    held_out = [n for split, names in scene.splits.items() if split != "pre" for n in names]
+    assert sorted(t["name"] for t in r2["targets"]) == sorted(held_out)
     for target in r2["targets"]:
         assert set(target["masks"]) == {"change", "addition", "removal", "render"}
         change = np.array(Image.open(tmp_path / "r2" / target["masks"]["change"])) > 0
