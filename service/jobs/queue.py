@@ -190,19 +190,23 @@ def commit_version(
 
 STORED_RESULT = "stored_result"
 """Summary entry of a job whose change result an attempt stored completely: {key, base_version}."""
+STORED_UPDATE = "stored_update"
+"""Summary entry of a batch job whose updated bundle an attempt stored completely (its version row
+not yet committed): {location, base_version, result_key, update}."""
 JOB_OPTIONS = "options"
 """Summary entry of the settings a job was submitted with (a re-fit's iterations)."""
 KEPT_SUMMARY = ("retry_of", JOB_OPTIONS)
 """Summary entries a job keeps when its attempt writes the final summary."""
 
 
-def note_result(factory: sessionmaker[Session], claim: Claim, stored: dict[str, Any]) -> None:
-    """Record that this attempt stored its change result, so a later attempt reuses it."""
+def note_stored(factory: sessionmaker[Session], claim: Claim, entry: str, stored: dict[str, Any]) -> None:
+    """Record that this attempt stored a stage's output (`entry`: STORED_RESULT or STORED_UPDATE),
+    so a later attempt of the job reuses it."""
     with transaction(factory) as db:
         job = db.get(Job, claim.job_id, with_for_update=True)
         if job is None or job.lease != claim.lease or job.state != "running":
             raise LeaseLost(f"job {claim.public_id}: this attempt no longer owns it")
-        job.summary = {**(job.summary or {}), STORED_RESULT: stored}
+        job.summary = {**(job.summary or {}), entry: stored}
 
 
 def recover(factory: sessionmaker[Session], stale_after_s: float | None = None) -> list[str]:

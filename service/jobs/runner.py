@@ -26,17 +26,18 @@ from service.gc import job_folder
 from service.jobs.queue import (
     JOB_OPTIONS,
     STORED_RESULT,
+    STORED_UPDATE,
     Claim,
     JobCancelled,
     LeaseLost,
     commit_version,
     finish,
-    note_result,
+    note_stored,
     report,
 )
 from service.logs import log_event
-from service.storage import Storage
-from service.versionstore import read_files, store_version
+from service.storage import Storage, StorageError
+from service.versionstore import materialize, read_files, store_version
 
 log = logging.getLogger("scar3d.worker")
 
@@ -214,10 +215,12 @@ def _version_key(site: Site, number: int, claim: Claim) -> str:
 
 def _commit_bundle(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim,
                    site: Site, bundle_root: Path, number: int, parent: int | None, summary: dict[str, Any],
-                   reporter: _Reporter, result_key: str | None = None,
-                   base_location: str | None = None) -> None:  # fmt: skip
+                   reporter: _Reporter, result_key: str | None = None, base_location: str | None = None,
+                   staged: dict[str, Any] | None = None) -> None:  # fmt: skip
     """Store the bundle as version `number` (only the chunks its base version lacks), then commit
-    the row; the file list is written last, so no row ever points at a partial version."""
+    the row; the file list is written last, so no row ever points at a partial version. `staged`:
+    noted in the job once the bundle is stored (STORED_UPDATE, with its location), so an attempt
+    that dies before the row reuses the bundle instead of updating the scene again."""
     from scar3d_core.scene.bundle import load_bundle
 
     reporter("commit: writing the bundle", 0.97)
@@ -228,6 +231,8 @@ def _commit_bundle(settings: Settings, factory: sessionmaker[Session], storage: 
         stored = store_version(storage, bundle_root, key, base)
     except OSError as exc:
         raise _store_failed(f"version {number}", exc) from exc
+    if staged is not None:
+        note_stored(factory, claim, STORED_UPDATE, {**staged, "location": key})
     reporter("commit: new version", 0.99)
     failpoint("commit.version_row")
     info = {"manifest": bundle.manifest.get("counts", {}), "stored": asdict(stored)}
@@ -389,16 +394,23 @@ def _run_batch(settings: Settings, factory: sessionmaker[Session], storage: Stor
         reporter("commit: writing the change result", 0.6)
         result_key = f"{job_folder(claim.public_id)}/a{claim.attempts}/result"
         _store(storage, result_dir, result_key, "the change result")
-        note_result(factory, claim, {"key": result_key, "base_version": base.number})
+        note_stored(factory, claim, STORED_RESULT, {"key": result_key, "base_version": base.number})
     summary = _result_summary(read_result(result_dir).doc, base.number)
-    reporter("update: removing and re-fitting the changed regions", 0.6)
-    update, _ = update_bundle(bundle_dir, result_dir, work / "bundle", cfg.update,
-                              progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f),
-                              fold=cfg.fold, index=cfg.localize.index,
-                              index_cache=index_cache)  # fmt: skip
-    summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
+    reused = _stored_update(job, storage, base.number, result_key, work / "bundle")
+    if reused is not None:  # an earlier attempt updated and stored the scene, then died before its row
+        reporter("prepare: reusing the updated scene of an earlier attempt", 0.6)
+        log.info(log_event("update_reused", job=claim.public_id, attempt=claim.attempts))
+        summary["update"] = reused
+    else:
+        reporter("update: removing and re-fitting the changed regions", 0.6)
+        update, _ = update_bundle(bundle_dir, result_dir, work / "bundle", cfg.update,
+                                  progress=lambda s, f: reporter(f"update: {s}", 0.6 + 0.35 * f),
+                                  fold=cfg.fold, index=cfg.localize.index,
+                                  index_cache=index_cache)  # fmt: skip
+        summary["update"] = json.loads(json.dumps(update.to_dict(), default=str))
+    staged = {"base_version": base.number, "result_key": result_key, "update": summary["update"]}
     _commit_bundle(settings, factory, storage, claim, site, work / "bundle", base.number + 1, base.number,
-                   summary, reporter, result_key, base.location)  # fmt: skip
+                   summary, reporter, result_key, base.location, staged)  # fmt: skip
 
 
 def _run_refit(settings: Settings, factory: sessionmaker[Session], storage: Storage, claim: Claim, work: Path,
@@ -447,6 +459,26 @@ def _stored_result(job: Job, storage: Storage, base_version: int) -> str | None:
         return None
     key = str(stored.get("key", ""))
     return key if key and storage.exists(f"{key}/result.json") else None
+
+
+def _stored_update(job: Job, storage: Storage, base_version: int, result_key: str,
+                   folder: Path) -> dict[str, Any] | None:  # fmt: skip
+    """The update report of the bundle an earlier attempt stored from this change result (on the
+    same base version), written into `folder`; None (and `folder` absent) when there is none or
+    it cannot be read whole (a collection removed the unreferenced folder: update again)."""
+    stored = (job.summary or {}).get(STORED_UPDATE)
+    if (not isinstance(stored, dict) or stored.get("base_version") != base_version
+            or stored.get("result_key") != result_key):  # fmt: skip
+        return None
+    try:
+        if read_files(storage, str(stored["location"])) is None:
+            return None
+        materialize(storage, str(stored["location"]), folder)
+    except (OSError, KeyError, ValueError, StorageError) as exc:
+        log.warning(log_event("stored_update_unreadable", job=job.public_id, error=str(exc)))
+        shutil.rmtree(folder, ignore_errors=True)
+        return None
+    return dict(stored.get("update") or {})
 
 
 CHANGE_FIELDS = ("id", "label", "box_min", "box_max", "views")

@@ -225,6 +225,9 @@ def test_a_store_failure_in_the_commit_then_a_retry_killed_at_every_stage(
     assert faulty.log.count("exitcode=137") == len(CRASH_POINTS)
     # The attempts after the change result was stored reuse it instead of registering again.
     assert faulty.log.count("event=change_result_reused") == 3 and "register" not in done["stage_seconds"]
+    # The attempt after the one that stored the bundle and died before its row reuses that bundle.
+    assert faulty.log.count("event=update_reused") == 1 and "update" not in done["stage_seconds"]
+    assert done["summary"]["update"] and "stored_update" not in done["summary"]
     objects = site.get(f"/v1/jobs/{done['id']}/result").json()["objects"]
     assert done["summary"]["retry_of"] == job["id"] and done["summary"]["objects"] == len(objects)
     bundle = site.get("/v1/sites/fx/versions/latest/bundle.zip")
