@@ -13,7 +13,8 @@ The pipeline runs as a batch job runs it (scar3d_core.pipeline.detect_batch, upd
 the default configuration, or the PipelineConfig JSON of `--config` (the service's
 `pipeline_config` file: e.g. {"detect": {"min_view_angle": 0}}); versions are stored with
 service.versionstore as the service stores them. `--also` detects every step's batch a second time,
-with another PipelineConfig, on the same version, and scores it beside the first (the chain goes on
+with another PipelineConfig's detection settings, on the same version and at the same registered
+poses (it does not register again), and scores it beside the first (the chain goes on
 from the first configuration's update): two detection configurations compared on one chain, where
 two runs would differ by their baselines alone (training is not bit-for-bit repeatable).
 """
@@ -36,7 +37,8 @@ from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
 from scar3d_core.configio import load_config  # noqa: E402
-from scar3d_core.detect.detect import DetectionResult  # noqa: E402
+from scar3d_core.detect.detect import DetectionResult, detect_changes  # noqa: E402
+from scar3d_core.detect.reference import BaselinePhotos  # noqa: E402
 from scar3d_core.errors import Scar3dError  # noqa: E402
 from scar3d_core.eval.detection import BatchScores, batch_scores  # noqa: E402
 from scar3d_core.eval.metrics import psnr  # noqa: E402
@@ -112,6 +114,24 @@ def _scored_detection(
     """Detection of the batch `images` against `bundle` into `result`, scored against the ground
     truth `masks` (<cam>_addition.png, <cam>_removal.png): (registrations, detection, scores)."""
     regs, detection, _ = detect_batch(bundle, images, result, cfg.localize, cfg.detect)
+    return regs, detection, _scores(regs, detection, masks)
+
+
+def _redetected(bundle: Path, images: Path, masks: Path, regs: list[Registration],
+                cfg: PipelineConfig) -> tuple[DetectionResult, BatchScores]:  # fmt: skip
+    """The batch detected once more, with `cfg.detect`, at the poses of its first registration
+    `regs` (as detect_batch detects, without registering again), and scored."""
+    model = load_bundle(bundle)
+    photos = {p.name: p for p in images.iterdir()}
+    views = [(r.camera, load_image(photos[r.name])) for r in regs if r.registered and r.camera is not None]
+    reference = BaselinePhotos.of_bundle(model)
+    detection = detect_changes(model.model, views, cfg.detect, baseline_photos=reference)
+    return detection, _scores(regs, detection, masks)
+
+
+def _scores(regs: list[Registration], detection: DetectionResult, masks: Path) -> BatchScores:
+    """The detection's masks scored against the ground truth `masks` of every photo (an
+    unregistered photo counts as an empty prediction)."""
     names = [Path(r.name).stem for r in regs]
     views = {Path(v.name).stem: v for v in detection.views}
     empty = np.zeros_like(_mask(masks / f"{names[0]}_addition.png"))
@@ -119,7 +139,7 @@ def _scored_detection(
     pred_r = [views[n].removal.numpy() if n in views else empty for n in names]
     gt_a = [_mask(masks / f"{n}_addition.png") for n in names]
     gt_r = [_mask(masks / f"{n}_removal.png") for n in names]
-    return regs, detection, batch_scores(pred_a, pred_r, gt_a, gt_r)
+    return batch_scores(pred_a, pred_r, gt_a, gt_r)
 
 
 def _probe_rows(work: Path, chain: Path, doc: dict, last: Path, cfg: PipelineConfig) -> list[dict]:
@@ -196,16 +216,13 @@ def _run_steps(work: Path, chain: Path, doc: dict, gt: dict[str, Camera], cfg: P
         detect_s = time.perf_counter() - t
         also_row: dict[str, float] = {}
         if also is not None:
-            side = work / f"also{k}"
-            shutil.rmtree(side, ignore_errors=True)
             try:
-                _, also_detection, also_scores = _scored_detection(bundle, images, masks, side, also)
+                also_detection, also_scores = _redetected(bundle, images, masks, regs, also)
                 also_row = {"also_f1": also_scores.f1, "also_iou": also_scores.iou,
                             "also_objects": len(also_detection.objects)}  # fmt: skip
             except Scar3dError as exc:
                 print(f"step {k}, second configuration: {exc}", flush=True)
                 also_row = {"also_f1": 0.0, "also_iou": 0.0, "also_objects": 0}
-            shutil.rmtree(side, ignore_errors=True)
         reg = registration_errors(load_bundle(bundle), regs, gt)
         # The same photos against version 1: what the chain (and its folds) changed about registration.
         on_v1 = sum(r.registered for r in register_batch(first_bundle, images, cfg.localize))
