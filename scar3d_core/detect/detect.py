@@ -723,8 +723,9 @@ def _hull_additions(
     direction cues read them)."""
     accepted: list[tuple[int, Tensor, Tensor, bool]] = []  # (view, component mask, hull points, removal?)
     s = cfg.hull_stride
+    grown = [dilate(m, cfg.hull.grow_px) for m in masks]
     for k, (view, (labels, count), depth) in enumerate(zip(results, components, depths, strict=True)):
-        others = [(r.camera, m) for j, (r, m) in enumerate(zip(results, masks, strict=True)) if j != k]
+        others = [(r.camera, m) for j, (r, m) in enumerate(zip(results, grown, strict=True)) if j != k]
         if not others:
             break
         owner = view.owner if view.owner is not None else torch.full_like(labels, -1)

@@ -27,6 +27,11 @@ class HullConfig:
     """Candidate depths per ray, between `near` and 1 times the reference depth."""
     near: float = 0.3
     """Nearest candidate, as a fraction of the reference depth."""
+    grow_px: int = 2
+    """Pixels the other views' change masks are grown by before the search (detection's hull
+    additions): each view's mask may hold a different part of the object, and a candidate point
+    on the rim of one falls just outside another (standard suite, one build: F1 0.382 with 0,
+    0.404 with 2; the control batches stay empty; docs/detection.md)."""
 
 
 def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tensor]],

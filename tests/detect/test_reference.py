@@ -86,3 +86,31 @@ def test_hull_search_finds_the_object_in_front_of_the_background() -> None:
     # well in front of the wall the search started from.
     assert float(score.median()) > 0.9 and float(seen.median()) == 3
     assert float((background.depth.double()[pick] - z).median()) > 0.3
+
+
+def test_grown_masks_hold_the_rim_of_an_object_that_another_view_masked_less_of() -> None:
+    """Each view's change mask holds a different part of an object: here the other views' masks
+    lack a 2-pixel rim. Points on the rim of the first view's mask then fall outside them, unless
+    the search grows them by HullConfig.grow_px first (as detection does)."""
+    from scar3d_core.detect.components import dilate, erode
+    from scar3d_core.detect.hull import HullConfig, hull_search
+    from scar3d_core.render import render_values
+
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    cams = _views(cam, 4)
+    values = torch.zeros(len(scene), 1)
+    values[len(room) :] = 1.0
+    masks = [render_values(scene, c, values)[0][..., 0] > 0.5 for c in cams]
+    with torch.no_grad():
+        background = rasterize(room, cams[0])
+    config = HullConfig()
+    assert config.grow_px >= 2
+    rim = masks[0] & ~erode(masks[0], 2)
+    points = backproject(cams[0], background.depth.double())[rim]
+    partial = [erode(m, 2) for m in masks[1:]]
+    _, bare, _ = hull_search(cams[0], points, list(zip(cams[1:], partial, strict=True)), config)
+    grown = [dilate(m, config.grow_px) for m in partial]
+    _, score, _ = hull_search(cams[0], points, list(zip(cams[1:], grown, strict=True)), config)
+    assert float(score.mean()) > float(bare.mean()) + 0.1, (float(score.mean()), float(bare.mean()))
+    assert float(score.median()) > 0.9
