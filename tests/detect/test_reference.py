@@ -4,6 +4,7 @@ import torch
 
 from scar3d_core.detect.reference import BaselinePhotos, ReferenceConfig, backproject, reference_images
 from scar3d_core.render import rasterize
+from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
 from tests.detect.test_detect import _scene_with_object, _views
 
@@ -63,8 +64,8 @@ def test_background_hidden_from_the_neighbour_is_not_trusted() -> None:
     assert bool(ok[on_room & ~hidden].any())
 
 
-def test_hull_search_finds_the_object_in_front_of_the_background() -> None:
-    from scar3d_core.detect.hull import HullConfig, hull_search
+def _object_masks() -> tuple[GaussianModel, GaussianModel, list[Camera], list[torch.Tensor]]:
+    """The toy room and its cube, 4 views, and the cube's masks [H, W] bool in each view."""
     from scar3d_core.render import render_values
 
     cam, room, obj = _scene_with_object()
@@ -72,7 +73,13 @@ def test_hull_search_finds_the_object_in_front_of_the_background() -> None:
     cams = _views(cam, 4)
     values = torch.zeros(len(scene), 1)
     values[len(room) :] = 1.0
-    masks = [render_values(scene, c, values)[0][..., 0] > 0.5 for c in cams]
+    return room, scene, cams, [render_values(scene, c, values)[0][..., 0] > 0.5 for c in cams]
+
+
+def test_hull_search_finds_the_object_in_front_of_the_background() -> None:
+    from scar3d_core.detect.hull import HullConfig, hull_search
+
+    room, scene, cams, masks = _object_masks()
     with torch.no_grad():
         full = rasterize(scene, cams[0])
         background = rasterize(room, cams[0])
@@ -94,14 +101,8 @@ def test_grown_masks_hold_the_rim_of_an_object_that_another_view_masked_less_of(
     the search grows them by HullConfig.grow_px first (as detection does)."""
     from scar3d_core.detect.components import dilate, erode
     from scar3d_core.detect.hull import HullConfig, hull_search
-    from scar3d_core.render import render_values
 
-    cam, room, obj = _scene_with_object()
-    scene = GaussianModel.cat([room, obj])
-    cams = _views(cam, 4)
-    values = torch.zeros(len(scene), 1)
-    values[len(room) :] = 1.0
-    masks = [render_values(scene, c, values)[0][..., 0] > 0.5 for c in cams]
+    room, _, cams, masks = _object_masks()
     with torch.no_grad():
         background = rasterize(room, cams[0])
     config = HullConfig()
