@@ -304,3 +304,38 @@ def test_gc_expires_old_job_results_and_keeps_their_summaries(tmp_path: Path) ->
         assert http.get(f"/v1/jobs/{ids['new']}/result", headers=headers).status_code == 200
         listed = http.get("/v1/sites/r/changes", headers=headers).json()
         assert {c["job"] for c in listed} == {ids["old"], ids["new"]}, listed
+
+
+def test_a_stored_update_is_read_back_whole_or_not_at_all(storage: Storage, tmp_path: Path) -> None:
+    """A retry reuses the bundle an earlier attempt stored (service/jobs/runner.py) only when it is
+    the same base version and change result and every chunk is still there."""
+    from service.jobs.queue import STORED_UPDATE
+    from service.jobs.runner import _stored_update
+
+    rng = np.random.default_rng(3)
+    staged = _bundle(tmp_path / "staged", random_model(3, 2000, dtype=torch.float32),
+                     {"pre_0.png": rng.bytes(20_000)}, 2)  # fmt: skip
+    location = "sites/1/versions/2-job-a4"
+    store_version(storage, staged, location, None)
+    entry = {
+        "location": location,
+        "base_version": 1,
+        "result_key": "jobs/job/a3/result",
+        "update": {"added": 7},
+    }
+    job = Job(public_id="job", summary={STORED_UPDATE: entry})
+
+    out = tmp_path / "work" / "bundle"
+    assert _stored_update(job, storage, 1, "jobs/job/a3/result", out) == {"added": 7}
+    assert _files(out) == _files(staged)
+    assert _stored_update(job, storage, 2, "jobs/job/a3/result", tmp_path / "other") is None  # another base
+    assert _stored_update(job, storage, 1, "jobs/job/a5/result", tmp_path / "other") is None  # another result
+    assert not (tmp_path / "other").exists()
+
+    files = read_files(storage, location)
+    assert files is not None
+    digest = files["scene.ply"]["chunks"][0][0]
+    storage.delete(f"{blob_root(location)}/{digest[:2]}/{digest}")  # a collection took a chunk
+    again = tmp_path / "work2" / "bundle"
+    assert _stored_update(job, storage, 1, "jobs/job/a3/result", again) is None
+    assert not again.exists()  # nothing half-written is left for the commit to store
