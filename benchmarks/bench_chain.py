@@ -37,8 +37,7 @@ from bench_render import machine, publish  # noqa: E402
 
 import scar3d_core.colmap_import  # noqa: E402, F401 - cv2 before pycolmap
 from scar3d_core.configio import load_config  # noqa: E402
-from scar3d_core.detect.detect import DetectionResult, detect_changes  # noqa: E402
-from scar3d_core.detect.reference import BaselinePhotos  # noqa: E402
+from scar3d_core.detect.detect import DetectionResult  # noqa: E402
 from scar3d_core.errors import Scar3dError  # noqa: E402
 from scar3d_core.eval.detection import BatchScores, batch_scores  # noqa: E402
 from scar3d_core.eval.metrics import psnr  # noqa: E402
@@ -48,6 +47,7 @@ from scar3d_core.pipeline import (  # noqa: E402
     build_baseline,
     cameras_into_bundle_frame,
     detect_batch,
+    detect_registered,
     register_batch,
     registration_errors,
     update_bundle,
@@ -121,11 +121,7 @@ def _redetected(bundle: Path, images: Path, masks: Path, regs: list[Registration
                 cfg: PipelineConfig) -> tuple[DetectionResult, BatchScores]:  # fmt: skip
     """The batch detected once more, with `cfg.detect`, at the poses of its first registration
     `regs` (as detect_batch detects, without registering again), and scored."""
-    model = load_bundle(bundle)
-    photos = {p.name: p for p in images.iterdir()}
-    views = [(r.camera, load_image(photos[r.name])) for r in regs if r.registered and r.camera is not None]
-    reference = BaselinePhotos.of_bundle(model)
-    detection = detect_changes(model.model, views, cfg.detect, baseline_photos=reference)
+    detection, _ = detect_registered(load_bundle(bundle), regs, images, cfg.detect)
     return detection, _scores(regs, detection, masks)
 
 

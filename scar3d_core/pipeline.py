@@ -338,14 +338,8 @@ def detect_batch(
     if not good:
         reasons = "; ".join(f"{r.name}: {r.reason}" for r in regs[:3])
         raise Scar3dError(f"no photo of the batch could be registered against {bundle_dir} ({reasons})")
-    files = _batch_files(images)
-    views = [(r.camera, load_image(files[r.name])) for r in good if r.camera is not None]
-    t0 = time.perf_counter()
-    photos = BaselinePhotos.of_bundle(bundle)
-    detection = detect_changes(bundle.model, views, detect_config, baseline_photos=photos,
-                               progress=lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
-    detection.seconds["total_detection"] = time.perf_counter() - t0
-    detection.seconds["registration"] = sum(r.seconds for r in regs)
+    detection, views = detect_registered(bundle, regs, images, detect_config,
+                                         lambda s, f: report(f"detect: {s}", 0.4 + 0.6 * f))  # fmt: skip
     target_views = None
     if targets:
         report(f"detect: masks at {len(targets)} target cameras", 1.0)
@@ -558,6 +552,26 @@ def _live_points(bundle: Bundle, index_cfg: FeatureIndexConfig,
         )
     colors = sums[live] / counts[live, None]
     return torch.from_numpy(index.points[live]), torch.from_numpy(colors).float()
+
+
+def detect_registered(
+    bundle: Bundle,
+    regs: list[Registration],
+    images: str | Path | list[Path],
+    detect_config: DetectConfig | None = None,
+    progress: Progress | None = None,
+) -> tuple[DetectionResult, list[tuple[Camera, torch.Tensor]]]:
+    """Detection on the batch's registered photos (`regs` from `register_batch` of `images`)
+    against `bundle`, as `detect_batch` detects: the detection (with its seconds, registration's
+    included) and the views it compared, (camera, photo [H, W, 3])."""
+    files = _batch_files(images)
+    views = [(r.camera, load_image(files[r.name])) for r in regs if r.registered and r.camera is not None]
+    t0 = time.perf_counter()
+    photos = BaselinePhotos.of_bundle(bundle)
+    detection = detect_changes(bundle.model, views, detect_config, baseline_photos=photos, progress=progress)
+    detection.seconds["total_detection"] = time.perf_counter() - t0
+    detection.seconds["registration"] = sum(r.seconds for r in regs)
+    return detection, views
 
 
 def _batch_files(images: str | Path | list[Path]) -> dict[str, Path]:
