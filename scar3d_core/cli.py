@@ -578,6 +578,14 @@ def eval_suite(
             "--minutes 0 a baseline is trained as far on any machine.",
         ),
     ] = None,
+    builds: Annotated[
+        int,
+        typer.Option(
+            min=1,
+            help="Baselines per room (build k trained with seed k, bundles/<room>.build<k>); with more "
+            "than one, the results give each figure's mean and spread over the builds.",
+        ),
+    ] = 1,
     out: Annotated[
         Path | None, typer.Option(help="Markdown results file to write (e.g. docs/results.md).")
     ] = None,
@@ -605,7 +613,7 @@ def eval_suite(
 
     from scar3d_core.configio import load_config
     from scar3d_core.detect import DetectConfig
-    from scar3d_core.eval.suite import evaluate_suite, markdown, write_results
+    from scar3d_core.eval.suite import evaluate_builds, markdown, write_results
     from scar3d_core.eval.update_eval import UpdateEvalConfig
     from scar3d_core.update import UpdateConfig
 
@@ -619,9 +627,11 @@ def eval_suite(
         elif update_config is not None:
             raise ValueError("--update-config needs --update")
         det = load_config(DetectConfig, config)
-        result = evaluate_suite(suite, work, tuple(r.strip() for r in rows.split(",") if r.strip()),
-                                minutes or None, scenarios.split(",") if scenarios else None, config=det,
-                                progress=typer.echo, update=upd, iterations=iterations)  # fmt: skip
+        names = scenarios.split(",") if scenarios else None
+        picked = tuple(r.strip() for r in rows.split(",") if r.strip())
+        result = evaluate_builds(builds, suite, work, rows=picked, minutes=minutes or None,
+                                 scenarios=names, config=det, progress=typer.echo, update=upd,
+                                 iterations=iterations)  # fmt: skip
     except (Scar3dError, ValueError) as exc:
         raise _fail(exc) from exc
     write_results(result, work / "results.json", out)

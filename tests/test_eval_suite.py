@@ -138,3 +138,80 @@ def test_the_results_say_how_each_baseline_was_trained(tmp_path: Path) -> None:
     table["means"] = table["single"] = {"full": _mean([_scores(0.5)])}
     assert "Baselines: room0 1209 iterations" in markdown({**table, **result})
     assert "Baselines:" not in markdown(table)
+
+
+def _run(f1s: dict[str, float], build: int) -> dict[str, object]:
+    """A one-build result of the full row over scenarios with these F1s (room0 iterations = 1000 + build)."""
+    scenarios = {n: {"registered": 8, "photos": 8, "full": _scores(f1)} for n, f1 in f1s.items()}
+    return {
+        "suite": "standard",
+        "rows": ["full"],
+        "scenarios": scenarios,
+        "means": {"full": _mean([e["full"] for e in scenarios.values()])},
+        "single": {"full": _mean([e["full"] for n, e in scenarios.items() if n.endswith("1")])},
+        "baselines": {"room0": {"iterations": 1000 + build}},
+        "build": build,
+    }
+
+
+def test_several_builds_give_each_figure_its_mean_and_spread() -> None:
+    from scar3d_core.eval.suite import combine_builds
+
+    runs = [
+        _run({"room0_insert1": 0.2, "room0_remove2": 0.6}, 0),
+        _run({"room0_insert1": 0.6, "room0_remove2": 0.6}, 1),
+    ]
+    result = combine_builds(runs)
+    f1 = result["spread"]["full"]["f1"]
+    assert math.isclose(f1["mean"], 0.5) and math.isclose(f1["sd"], 0.1) and f1["values"] == [0.4, 0.6]
+    single = result["spread"]["full"]["single_f1"]
+    assert math.isclose(single["mean"], 0.4) and math.isclose(single["sd"], 0.2)
+    assert result["per_scenario"]["room0_insert1"]["full"] == [0.2, 0.6]
+    text = markdown(result)
+    assert "Mean over 2 builds" in text
+    assert "| SCaR-3D (ours) | 0.500 +- 0.100 | 0.250 +- 0.050 |" in text and "| 0.400 / 0.600 |" in text
+    assert "| room0_insert1 | 8/8 / 8/8 | 0.20 / 0.60 (0.40) |" in text
+    assert "Build 0: Baselines: room0 1000 iterations." in text and "Build 1: Baselines: room0 1001" in text
+
+
+def test_control_batches_of_several_builds_are_listed_per_build() -> None:
+    from scar3d_core.eval.suite import combine_builds
+
+    runs = []
+    for fpr, objects in [(0.0, []), (0.004, [{"id": 1}])]:
+        control = {"false_positive_rate": fpr, "views": 0, "objects": objects, **_scores(0.0)}
+        runs.append({"suite": "nochange", "rows": ["full"], "scenarios": {"room1_none": {
+            "registered": 8, "photos": 8, "full": control}}, "means": {"full": _mean([])},
+            "single": {"full": _mean([])}, "baselines": {}})  # fmt: skip
+    text = markdown(combine_builds(runs))
+    assert text.startswith("Control batches") and "| room1_none | 8/8 / 8/8 | 0.00% / 0 ; 0.40% / 1 |" in text
+    assert "Mean over" not in text
+
+
+def test_build_k_trains_its_own_baseline_with_seed_k(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    import pytest
+
+    import scar3d_core.eval.suite as suite_module
+    import scar3d_core.pipeline as pipeline
+
+    built = []
+
+    class Built(Exception):
+        pass
+
+    def fake_build(images: Path, out: Path, config, site: str = "") -> None:  # type: ignore[no-untyped-def]
+        built.append((out.name, config.train.seed, config.train.iterations))
+        raise Built
+
+    def fake_generate(folder: Path, config) -> None:  # type: ignore[no-untyped-def]
+        folder.mkdir(parents=True)
+        (folder / "changes.json").write_text("[]")
+
+    monkeypatch.setattr(pipeline, "build_baseline", fake_build)
+    monkeypatch.setattr(suite_module, "generate_scenario", fake_generate)
+    for build in (0, 2):
+        with pytest.raises(Built):
+            suite_module.evaluate_suite("smoke", tmp_path, ("full",), None, iterations=77, build=build)
+    assert built == [("room0", 0, 77), ("room0.build2", 2, 77)]
+    with pytest.raises(ValueError, match="at least 1"):
+        suite_module.evaluate_builds(0, "smoke", tmp_path)

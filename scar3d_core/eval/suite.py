@@ -62,9 +62,13 @@ def evaluate_suite(
     progress: Callable[[str], None] | None = None,
     update: UpdateEvalConfig | None = None,
     iterations: int | None = None,
+    build: int = 0,
 ) -> dict[str, Any]:
     """Run and score; returns {'scenarios': {name: {row: scores}}, 'means': {row: scores},
     'baselines': {room: how its baseline was built}, ...}.
+
+    `build` picks which baseline of each room is used: build 0 is `work/bundles/<room>`, build k
+    `work/bundles/<room>.build<k>`, trained with seed k (`evaluate_builds` runs several).
 
     Baselines built here train for `iterations` steps (None: `TrainConfig`'s) or `minutes`, whichever
     ends first (None: no time cap). A time cap gives a slower machine a less trained baseline, and
@@ -79,17 +83,23 @@ def evaluate_suite(
     cfg = config or DetectConfig()
     configs = get_suite(suite)
     names = [n for n in configs if scenarios is None or n in scenarios]
-    out: dict[str, Any] = {"suite": suite, "rows": list(rows), "scenarios": {}, "baselines": {}}
+    out: dict[str, Any] = {
+        "suite": suite,
+        "rows": list(rows),
+        "scenarios": {},
+        "baselines": {},
+        "build": build,
+    }
     for name in names:
         folder = work / "suite" / name
         if not (folder / "changes.json").exists():
             say(f"{name}: generating")
             generate_scenario(folder, configs[name])
         room = name.split("_")[0]
-        bundle_dir = work / "bundles" / room
+        bundle_dir = work / "bundles" / (room if build == 0 else f"{room}.build{build}")
         if not (bundle_dir / "manifest.json").exists():
-            say(f"{room}: building the baseline")
-            train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes)
+            say(f"{room}: building the baseline" + (f" (build {build})" if build else ""))
+            train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes, seed=build)
             if iterations is not None:
                 train = replace(train, iterations=iterations)
             build_baseline(folder / "pre" / "images", bundle_dir, BaselineConfig(train=train), site=room)
@@ -169,6 +179,51 @@ def evaluate_suite(
         walk = _update_means(with_update, "walk_scores")
         if walk:
             out["update_walk_means"] = walk
+    return out
+
+
+def evaluate_builds(builds: int, suite: str, work: Path, **kwargs: Any) -> dict[str, Any]:
+    """`evaluate_suite` on `builds` baselines of each room (build k trained with seed k), and the
+    spread of every figure between them: one build moves single scenarios by up to 0.4 F1 and the
+    mean by a few hundredths, so a change is judged on the mean over builds. `kwargs` go to
+    `evaluate_suite`. Returns `combine_builds` of the runs."""
+    if builds < 1:
+        raise ValueError(f"builds must be at least 1, got {builds}")
+    say = kwargs.get("progress") or (lambda text: None)
+    runs = []
+    for k in range(builds):
+        say(f"build {k + 1} of {builds}")
+        runs.append(evaluate_suite(suite, work, build=k, **kwargs))
+    return runs[0] if builds == 1 else combine_builds(runs)
+
+
+BUILD_KEYS = ("f1", "iou", "precision", "recall", "label_accuracy", "object_labels")
+"""The mean scores `combine_builds` gathers per row, beside the single-object F1."""
+
+
+def _spread(values: list[float]) -> dict[str, Any]:
+    """Mean, standard deviation (between builds, ddof 0) and the values of one figure."""
+    finite = [v for v in values if not np.isnan(v)]
+    mean = float(np.mean(finite)) if finite else float("nan")
+    sd = float(np.std(finite)) if finite else float("nan")
+    return {"mean": mean, "sd": sd, "values": [float(v) for v in values]}
+
+
+def combine_builds(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One result of several `evaluate_suite` runs over the same scenarios, one per build:
+    {'builds': runs, 'spread': {row: {figure: {'mean', 'sd', 'values'}}}, 'per_scenario':
+    {name: {row: [F1 per build]}}, ...}."""
+    rows = runs[0]["rows"]
+    out: dict[str, Any] = {"suite": runs[0]["suite"], "rows": rows, "builds": runs, "spread": {}}
+    scored = any(run.get("means") and not np.isnan(run["means"][rows[0]]["f1"]) for run in runs)
+    for row in rows if scored else []:
+        figures = {k: _spread([run["means"][row][k] for run in runs]) for k in BUILD_KEYS}
+        figures["single_f1"] = _spread([run["single"][row]["f1"] for run in runs])
+        out["spread"][row] = figures
+    names = list(runs[0]["scenarios"])
+    out["per_scenario"] = {
+        n: {r: [run["scenarios"][n][r]["f1"] for run in runs] for r in rows} for n in names
+    }
     return out
 
 
@@ -286,7 +341,10 @@ def baselines_line(result: dict[str, Any]) -> str:
 
 
 def markdown(result: dict[str, Any]) -> str:
-    """The results table (means beside the paper's, then per type x count)."""
+    """The results table (means beside the paper's, then per type x count); for a result of
+    several builds (`combine_builds`), `builds_markdown`."""
+    if "builds" in result:
+        return builds_markdown(result)
     rows = result["rows"]
     control = {n: e for n, e in result["scenarios"].items() if _is_control(e, rows)}
     scored = len(result["scenarios"]) > len(control)
@@ -333,6 +391,59 @@ def markdown(result: dict[str, Any]) -> str:
     if "update_means" in result:
         lines += ["", *update_markdown(result)]
     return "\n".join(lines) + "\n"
+
+
+def builds_markdown(result: dict[str, Any]) -> str:
+    """The tables of a result of several builds: means over builds with their spread, each
+    scenario's F1 per build, the control batches per build, and how each baseline was trained."""
+    rows, runs = result["rows"], result["builds"]
+    n = len(runs)
+    lines = []
+    if result["spread"]:
+        lines += [f"Mean over {n} builds of each room's baseline (build k trained with seed k); "
+                  "+- is the standard deviation between builds, then each build's figure:", "",
+                  "| method | F1 | IoU | precision | recall | single-object F1 | labels (objects) "
+                  "| F1 per build |",
+                  "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+        for row in rows:
+            f = result["spread"][row]
+            cells = [_pm(f[k]) for k in ("f1", "iou", "precision", "recall", "single_f1")]
+            per_build = " / ".join(f"{v:.3f}" for v in f["f1"]["values"])
+            lines.append(
+                f"| {ROWS[row]} | " + " | ".join(cells) + f" | {_pm(f['object_labels'], 2)} | {per_build} |"
+            )
+        lines += ["", "Per scenario, F1 per build (mean):", "",
+                  "| scenario | registered | " + " | ".join(ROWS[r] for r in rows) + " |",
+                  "|---|---|" + "---|" * len(rows)]  # fmt: skip
+    control_lines = []
+    for name, per_row in result["per_scenario"].items():
+        entries = [run["scenarios"][name] for run in runs]
+        registered = " / ".join(f"{e['registered']}/{e['photos']}" for e in entries)
+        if all(_is_control(e, rows) for e in entries):
+            per_build = " | ".join(" ; ".join(_control_cell(e[r]) for e in entries) for r in rows)
+            control_lines.append(f"| {name} | {registered} | {per_build} |")
+            continue
+        per_build = " | ".join(
+            " / ".join(f"{v:.2f}" for v in per_row[r]) + f" ({np.mean(per_row[r]):.2f})" for r in rows
+        )
+        lines.append(f"| {name} | {registered} | {per_build} |")
+    if control_lines:
+        lines += [""] if lines else []
+        lines += ["Control batches (nothing changed), per build: pixels masked / change objects found:", "",
+                  "| scenario | registered | " + " | ".join(ROWS[r] for r in rows) + " |",
+                  "|---|---|" + "---|" * len(rows), *control_lines]  # fmt: skip
+    for k, run in enumerate(runs):
+        trained = baselines_line(run)
+        if trained:
+            lines += ["", f"Build {k}: {trained}"]
+        if "update_means" in run:
+            lines += ["", f"Build {k}:", *update_markdown(run)]
+    return "\n".join(lines) + "\n"
+
+
+def _pm(figure: dict[str, Any], digits: int = 3) -> str:
+    """'mean +- sd' of one `_spread` figure."""
+    return f"{figure['mean']:.{digits}f} +- {figure['sd']:.{digits}f}"
 
 
 def _update_table(means: dict[str, dict[str, float]]) -> list[str]:
