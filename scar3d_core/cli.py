@@ -6,7 +6,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import torch
 import typer
@@ -237,29 +237,47 @@ def baseline_build(
     ],
     out: Annotated[Path, typer.Option(help="Bundle folder to create.")],
     site: Annotated[str, typer.Option(help="Site name recorded in the manifest.")] = "site",
-    iterations: Annotated[int, typer.Option(min=1, help="3DGS training iterations.")] = 3000,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON file of BaselineConfig fields (sfm, train, index, holdout_every: the baseline part of "
+            "SCAR3D_PIPELINE_CONFIG); the options below override it when given."
+        ),
+    ] = None,
+    iterations: Annotated[
+        int | None, typer.Option(min=1, help="3DGS training iterations (default: TrainConfig's, 3000).")
+    ] = None,
     max_minutes: Annotated[float | None, typer.Option(help="Stop training after this long.")] = None,
-    max_gaussians: Annotated[int, typer.Option(min=1000, help="Cap on the number of Gaussians.")] = 120_000,
-    resolution_scale: Annotated[float, typer.Option(help="Train on images resized by this factor.")] = 1.0,
+    max_gaussians: Annotated[
+        int | None, typer.Option(min=1000, help="Cap on the number of Gaussians (default 120000).")
+    ] = None,
+    resolution_scale: Annotated[
+        float | None, typer.Option(help="Train on images resized by this factor (default 1).")
+    ] = None,
     holdout_every: Annotated[
-        int, typer.Option(min=0, help="Hold every n-th view out of training for PSNR.")
-    ] = 0,
-    seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
+        int | None,
+        typer.Option(min=0, help="Hold every n-th view out of training for PSNR (default 0: none)."),
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Random seed (default 0).")] = None,
 ) -> None:
     """SfM (pycolmap) and 3DGS training on the CPU; writes the site's version-1 bundle."""
     from dataclasses import replace
 
+    from scar3d_core.configio import load_config
     from scar3d_core.pipeline import BaselineConfig, build_baseline
-    from scar3d_core.train import TrainConfig
 
-    train = replace(TrainConfig(), iterations=iterations, max_gaussians=max_gaussians, seed=seed,
-                    resolution_scale=resolution_scale,
-                    max_seconds=None if max_minutes is None else 60 * max_minutes)  # fmt: skip
+    given: dict[str, Any] = {"iterations": iterations, "max_gaussians": max_gaussians, "seed": seed,
+             "resolution_scale": resolution_scale,
+             "max_seconds": None if max_minutes is None else 60 * max_minutes}  # fmt: skip
     bar = _Bar("baseline")
     try:
-        bundle, report = build_baseline(images, out, BaselineConfig(train=train, holdout_every=holdout_every),
-                                        site=site, progress=bar)  # fmt: skip
-    except Scar3dError as exc:
+        base = load_config(BaselineConfig, config)
+        train = replace(base.train, **{k: v for k, v in given.items() if v is not None})
+        cfg = replace(
+            base, train=train, holdout_every=base.holdout_every if holdout_every is None else holdout_every
+        )
+        bundle, report = build_baseline(images, out, cfg, site=site, progress=bar)
+    except (Scar3dError, ValueError) as exc:
         bar.close()
         raise _fail(exc) from exc
     bar.close()

@@ -136,10 +136,18 @@ def build_baseline(
         }
         if held:
             rep["holdout"] = evaluate(result.model, held, [load_image(images_dir / c.name) for c in held])
-        bundle = write_bundle(out, result.model, model.cameras, sfm.model_dir, images_dir, site=site,
+        bundle = write_bundle(out, result.model, _with_poses(model.cameras, result.cameras), sfm.model_dir,
+                              images_dir, site=site,
                               extra={"build": {k: v for k, v in rep.items() if k != "history"}})  # fmt: skip
     report("done", 1.0)
     return bundle, rep
+
+
+def _with_poses(cameras: list[Camera], trained: list[Camera]) -> list[Camera]:
+    """`cameras` with the poses training corrected (`TrainConfig.pose_lr`), matched by name; the
+    photos training did not use (held out, left out) keep theirs."""
+    poses = {c.name: c.cam_from_world for c in trained}
+    return [c.with_pose(poses[c.name]) if c.name in poses else c for c in cameras]
 
 
 def _same_sift(sfm: SfmConfig, features: FeatureConfig) -> bool:
@@ -520,9 +528,9 @@ def refit_bundle(
         "gaussians": len(result.model),
     }
     report("refit: writing the bundle", 0.97)
-    new = write_bundle(out, result.model, cameras, bundle.sfm_dir, bundle.root / "images",
-                       site=str(bundle.manifest.get("site", "site")), version=bundle.version + 1,
-                       parent=bundle.version, extra={"refit": rep})  # fmt: skip
+    new = write_bundle(out, result.model, _with_poses(cameras, result.cameras), bundle.sfm_dir,
+                       bundle.root / "images", site=str(bundle.manifest.get("site", "site")),
+                       version=bundle.version + 1, parent=bundle.version, extra={"refit": rep})  # fmt: skip
     report("done", 1.0)
     return new, rep
 

@@ -17,6 +17,7 @@ from scar3d_core.scene.colmap import write_colmap_text
 from scar3d_core.scene.gaussians import morton_codes
 from scar3d_core.scene.imageio import save_image
 from scar3d_core.scene.random_scene import default_camera, surface_scene
+from scar3d_core.sfm.model import read_sfm_model
 from tests.scene.test_ply import _reference_ply
 
 
@@ -118,17 +119,38 @@ def test_cli_baseline_build_then_eval(tmp_path: Path) -> None:
     )
     scene = generate_scenario(tmp_path / "scene", config)
     out = tmp_path / "bundle"
+    # A BaselineConfig file (pose corrections on from iteration 30); --iterations overrides its 1000.
+    config = tmp_path / "baseline.json"
+    config.write_text(json.dumps({"train": {"iterations": 1000, "pose_lr": 1e-3, "pose_from": 30}}))
     args = ["baseline", "build", str(scene / "pre" / "images"), "--out", str(out), "--iterations", "60",
-            "--holdout-every", "6", "--site", "room2"]  # fmt: skip
+            "--holdout-every", "6", "--site", "room2", "--config", str(config)]  # fmt: skip
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     assert "registered" in result.output and "held-out views" in result.output
     bundle = load_bundle(out, verify_hashes=True)
     assert bundle.manifest["site"] == "room2" and bundle.manifest["build"]["registered"] >= 22
+    assert bundle.manifest["build"]["iterations"] == 60
     assert (out / "sfm" / "points3D.bin").exists() and len(bundle.cameras) >= 22
+    # The trained photos' corrected poses are the bundle's; the held-out ones keep the SfM pose.
+    sfm = {c.name: c.cam_from_world for c in read_sfm_model(out / "sfm").cameras}
+    moved = [
+        not torch.allclose(c.cam_from_world, sfm[c.name].to(c.cam_from_world.dtype)) for c in bundle.cameras
+    ]
+    assert not any(moved[::6]) and sum(moved) >= len(moved) // 2, moved
     args = ["baseline", "eval", str(out), "--test-images", str(scene / "pre" / "images"),
             "--test-cameras", str(scene / "cameras.json")]  # fmt: skip
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     psnr_db = float(result.output.split("PSNR ")[1].split(" dB")[0])
     assert psnr_db > 15.0  # 60 iterations: a rough fit, but a fit in the right frame
+
+
+def test_cli_baseline_build_rejects_a_config_with_an_unknown_field(tmp_path: Path) -> None:
+    config = tmp_path / "baseline.json"
+    config.write_text(json.dumps({"train": {"pose_rate": 1e-3}}))
+    images = tmp_path / "images"
+    images.mkdir()
+    args = ["baseline", "build", str(images), "--out", str(tmp_path / "bundle"), "--config", str(config)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code != 0 and "pose_rate" in result.output, result.output
+    assert not (tmp_path / "bundle").exists()

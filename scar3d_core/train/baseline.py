@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -23,6 +23,7 @@ from scar3d_core.eval.metrics import ssim_map
 from scar3d_core.render import RasterConfig, rasterize
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases, spatial_order
+from scar3d_core.sfm.refine import se3_exp_torch
 
 Progress = Callable[[int, int, float], None]
 """progress(iteration, total iterations, loss)"""
@@ -84,6 +85,15 @@ class TrainConfig:
     """Background colour behind the Gaussians."""
     seed: int = 0
     """Random seed: the same seed and inputs give the same model."""
+    pose_lr: float = 0.0
+    """Learning rate (Adam) of a pose correction per photo, trained with the Gaussians: a twist
+    whose rotation is in radians and translation in units of the scene extent (0: the SfM poses
+    stay fixed). Each photo's pose gets a step only when the photo is drawn (iterations / photos
+    steps in all), so the rate is constant. For SfM poses that disagree by tenths of a degree
+    (low-texture rooms, loosely registered photos), where fixed poses blur the model. The first
+    photo's pose stays fixed: it pins the frame of the scene."""
+    pose_from: int = 500
+    """First iteration at which poses are corrected (the coarse structure is in place by then)."""
 
 
 @dataclass
@@ -92,6 +102,35 @@ class TrainResult:
     iterations: int
     seconds: float
     history: list[dict[str, float]]  # per logged iteration: iteration, seconds, loss, gaussians
+    cameras: list[Camera] = field(default_factory=list)  # the input cameras, poses corrected (`pose_lr`)
+
+
+class _PoseCorrections:
+    """One twist [6] per camera (translation in units of `extent`, rotation in radians), applied on
+    the left of its pose: cam_from_world' = exp(xi) @ cam_from_world. Camera 0 is not corrected."""
+
+    def __init__(self, cameras: list[Camera], extent: float, lr: float) -> None:
+        self.init = [c.cam_from_world.double() for c in cameras]
+        self.unit = torch.tensor([extent] * 3 + [1.0] * 3, dtype=torch.float64)
+        self.xi = [torch.zeros(6, dtype=torch.float64, requires_grad=True) for _ in cameras]
+        self.opt = torch.optim.Adam(self.xi[1:], lr=lr) if len(cameras) > 1 else None
+
+    def pose(self, i: int) -> Tensor:
+        """cam_from_world [4, 4] float64 of camera i, differentiable in its twist."""
+        if i == 0:
+            return self.init[0]
+        return se3_exp_torch(self.xi[i] * self.unit) @ self.init[i]
+
+    def step(self) -> None:
+        """One Adam step on the twists that received a gradient (the others keep theirs)."""
+        if self.opt is not None:
+            self.opt.step()
+            self.opt.zero_grad(set_to_none=True)
+
+    def corrected(self, cameras: list[Camera]) -> list[Camera]:
+        """`cameras` with the corrected poses (in their own dtype), detached."""
+        with torch.no_grad():
+            return [c.with_pose(self.pose(i).to(c.cam_from_world.dtype)) for i, c in enumerate(cameras)]
 
 
 def init_from_points(
@@ -284,6 +323,7 @@ def train_baseline(
     cfg = config or TrainConfig()
     if len(cameras) != len(images) or not cameras:
         raise ValueError("train_baseline needs one image per camera and at least one camera")
+    given = list(cameras)
     weights = list(masks) if masks is not None else [None] * len(images)
     if len(weights) != len(images):
         raise ValueError("train_baseline needs one mask (or None) per image")
@@ -304,6 +344,7 @@ def train_baseline(
         cameras, images = cams, imgs
     extent = _scene_extent(cameras)
     trainer = _Trainer(init_from_points(points.float(), colors.float(), cfg, gen), extent, cfg)
+    poses = _PoseCorrections(cameras, extent, cfg.pose_lr) if cfg.pose_lr > 0 else None
     bg = torch.tensor(cfg.background)
     raster = RasterConfig()
     history: list[dict[str, float]] = []
@@ -317,6 +358,9 @@ def train_baseline(
             queue = order.permutation(len(cameras)).tolist()
         i = queue.pop()
         cam, target = cameras[i], images[i]
+        move_pose = poses is not None and step >= cfg.pose_from
+        if poses is not None:
+            cam = cam.with_pose(poses.pose(i) if move_pose else poses.pose(i).detach())
         trainer.set_means_lr(step)
         degree = min(cfg.sh_degree, (step - 1) // cfg.sh_degree_every)
         model = trainer.model()
@@ -330,6 +374,8 @@ def train_baseline(
         loss.backward()
         trainer.sh_grad_scale()
         trainer.opt.step()
+        if poses is not None and move_pose:
+            poses.step()
         if snapshot is not None and snapshot_every and step % snapshot_every == 0:
             t0 = time.perf_counter()  # before densification/opacity reset: the model as trained so far
             snapshot(step, trainer.model().detach())
@@ -356,4 +402,5 @@ def train_baseline(
             break
     # Stored in space order: a later local change then rewrites few chunks of the PLY (versionstore).
     model = spatial_order(trainer.model().detach())
-    return TrainResult(model, step, time.perf_counter() - start - paused, history)
+    corrected = poses.corrected(given) if poses is not None else given
+    return TrainResult(model, step, time.perf_counter() - start - paused, history, corrected)

@@ -91,3 +91,32 @@ def test_ssim_matches_a_direct_2d_window() -> None:
     sxx, syy, sxy = blur(a * a) - mx**2, blur(b * b) - my**2, blur(a * b) - mx * my
     ref = ((2 * mx * my + 1e-4) * (2 * sxy + 9e-4)) / ((mx**2 + my**2 + 1e-4) * (sxx + syy + 9e-4))
     assert torch.allclose(ssim_map(a, b), ref[0].mean(0), atol=1e-12)
+
+
+def _rotation_deg(a: torch.Tensor, b: torch.Tensor) -> float:
+    import math
+
+    rel = a[:3, :3].double() @ b[:3, :3].double().T
+    return math.degrees(math.acos(float(((torch.trace(rel) - 1) / 2).clamp(-1, 1))))
+
+
+def test_pose_corrections_bring_a_misposed_photo_back_to_its_true_pose() -> None:
+    from scar3d_core.sfm.refine import se3_exp_torch
+
+    cams, images, pts, cols = _views()
+    # The third photo's pose is off by 1.5 degrees (as a loosely registered SfM image can be).
+    twist = torch.tensor([0.0, 0.0, 0.0, 0.0, 0.026, 0.0], dtype=torch.float64)
+    wrong = cams[2].with_pose(se3_exp_torch(twist) @ cams[2].cam_from_world.double())
+    given = [cams[0], cams[1], wrong]
+    fixed = train_baseline(given, images, pts, cols, SMALL)
+    moved = train_baseline(given, images, pts, cols, replace(SMALL, pose_lr=2e-3, pose_from=1))
+    assert [c.name for c in moved.cameras] == [c.name for c in given]
+    assert torch.equal(moved.cameras[0].cam_from_world, cams[0].cam_from_world)  # it pins the frame
+    assert fixed.cameras[2].cam_from_world is wrong.cam_from_world  # pose_lr 0: the poses as given
+    before = _rotation_deg(wrong.cam_from_world, cams[2].cam_from_world)
+    after = _rotation_deg(moved.cameras[2].cam_from_world, cams[2].cam_from_world)
+    assert before > 1.4 and after < 0.5 * before, (before, after)
+    with torch.no_grad():  # the model renders that photo's view better at its true pose
+        p_fixed = psnr(rasterize(fixed.model, cams[2]).color.clamp(0, 1), images[2])
+        p_moved = psnr(rasterize(moved.model, cams[2]).color.clamp(0, 1), images[2])
+    assert p_moved > p_fixed + 1.0, (p_fixed, p_moved)
