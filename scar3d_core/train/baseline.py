@@ -359,8 +359,8 @@ def train_baseline(
         i = queue.pop()
         cam, target = cameras[i], images[i]
         move_pose = poses is not None and step >= cfg.pose_from
-        if poses is not None:
-            cam = cam.with_pose(poses.pose(i) if move_pose else poses.pose(i).detach())
+        if poses is not None and move_pose:  # before pose_from every twist is 0: the pose as given
+            cam = cam.with_pose(poses.pose(i))
         trainer.set_means_lr(step)
         degree = min(cfg.sh_degree, (step - 1) // cfg.sh_degree_every)
         model = trainer.model()
