@@ -1,6 +1,5 @@
 """Folding a batch's registered views into the registration model (re-baselining, sfm/fold.py)."""
 
-import math
 import shutil
 from dataclasses import replace
 from pathlib import Path
@@ -9,9 +8,11 @@ import numpy as np
 import pytest
 import torch
 
+from scar3d_core.pipeline import cameras_into_bundle_frame
 from scar3d_core.scene.bundle import FOLDS_DIR, load_bundle
 from scar3d_core.scene.camera import Camera, look_at
 from scar3d_core.scene.imageio import load_image, save_image
+from scar3d_core.sfm.align import relative_rotation_deg
 from scar3d_core.sfm.fold import (
     Fold,
     FoldView,
@@ -26,6 +27,13 @@ from scar3d_core.sfm.fold import (
 from scar3d_core.sfm.index import FeatureIndex
 from scar3d_core.sfm.localize import localize
 from tests.conftest import SyntheticSite
+
+# The held-out photo against the folded model, compared with the truth: its rotation error may grow by
+# at most the slack over its error before the fold (or stay under the bar), its centre error at most
+# double (or stay under the bar, a fraction of the scene's extent).
+FOLD_ROTATION_SLACK_DEG = 0.3
+FOLD_ROTATION_BAR_DEG = 0.5
+FOLD_CENTRE_BAR = 0.01
 
 
 def _camera(eye: list[float], name: str) -> Camera:
@@ -150,12 +158,20 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
     # now include the folded views).
     assert after.num_inliers >= 0.9 * before.num_inliers, (before.num_inliers, after.num_inliers)
     assert any(n.startswith("v2_") for n in after.neighbors), after.neighbors
+    # As accurate as before against the generator's true pose (in the bundle's frame): registration is
+    # multi-threaded and not repeatable, so the two estimates are each compared with the truth rather
+    # than with each other.
     assert after.camera is not None and before.camera is not None
-    moved = float((after.camera.center - before.camera.center).norm())
+    truth = cameras_into_bundle_frame(bundle, synthetic_site.scene.cameras)[Path(held).stem]  # type: ignore[attr-defined]
     extent = float(np.linalg.norm(index.points.max(0) - index.points.min(0)))
-    rot = after.camera.rotation.T @ before.camera.rotation
-    angle = math.degrees(math.acos(max(-1.0, min(1.0, (float(torch.trace(rot)) - 1) / 2))))
-    assert moved < 0.01 * extent and angle < 0.5, (moved, angle)
+    errors = {}
+    for key, reg in (("before", before), ("after", after)):
+        errors[key] = (relative_rotation_deg(reg.camera, truth),
+                       float((reg.camera.center - truth.center).norm()) / extent)  # fmt: skip
+    print("held-out pose error (deg, fraction of extent)", errors)
+    rotation_bar = max(FOLD_ROTATION_SLACK_DEG + errors["before"][0], FOLD_ROTATION_BAR_DEG)
+    assert errors["after"][0] < rotation_bar, errors
+    assert errors["after"][1] < max(2 * errors["before"][1], FOLD_CENTRE_BAR), errors
 
     # The triangulated points lie on the scene's surfaces: in every view that observed one, at the depth
     # of the generator's exact post-change geometry at its pixel, in the scale of the model's own
