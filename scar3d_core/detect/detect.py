@@ -58,6 +58,7 @@ from scar3d_core.detect.residual import (
     residual_shares,
 )
 from scar3d_core.detect.targets import TargetConfig
+from scar3d_core.detect.validate import ColorRegionConfig, ValidateConfig, make_segmenter, validate
 from scar3d_core.detect.voting import PruneConfig, VotingConfig, aggregate_votes, prune, trace_views
 from scar3d_core.render import rasterize, render_values
 from scar3d_core.render.config import RasterConfig
@@ -174,6 +175,17 @@ class DetectConfig:
     """'depth': the pixels whose depth is compared with the ring around them: 'component' (a
     component of the mask M that the region supports) or 'footprint' (where the region's selected
     Gaussians render at least `mask_share` of the pixel; independent of how wide M is)."""
+    segmenter: str = "none"
+    """Segmentation validation (`validate.py`, ALGORITHM.md section 5): 'none' (off), 'color-region'
+    (a colour flood fill, no weights) or 'efficientsam-onnx' (`encoder_model` and `segmenter_model`).
+    Each mask component is replaced by the segment of the photo (additions) or the baseline render
+    (removals) that overlaps it best, when one overlaps it enough (`validate.min_iou`)."""
+    segmenter_model: str | None = None
+    """ONNX file of the EfficientSAM prompt/mask decoder (segmenter 'efficientsam-onnx')."""
+    validate: ValidateConfig = field(default_factory=ValidateConfig)
+    """The proposal filters and the overlap a segment needs to replace a component."""
+    color_region: ColorRegionConfig = field(default_factory=ColorRegionConfig)
+    """The 'color-region' segmenter's flood fill."""
     targets: TargetConfig = field(default_factory=TargetConfig)
     """Masks at extra target cameras, cameras that took no photo (`targets.py`, `scar3d detect --targets`)."""
     stage: str = "full"
@@ -252,7 +264,8 @@ def detect_changes(
     Args:
         model: the baseline 3DGS.
         views: registered post views: (camera named like the photo, photo [H, W, 3] in [0, 1]).
-        encoder: overrides `config.encoder`; segmenter: validates the masks (None: no validation).
+        encoder: overrides `config.encoder`; segmenter: overrides `config.segmenter` (validates the
+            masks; with neither, no validation).
         change_masks: per view [H, W] bool masks M that replace the 2D difference (to test the 3D
             stages on their own, e.g. with ground-truth masks).
         baseline_photos: the baseline's photos and cameras; nearby ones are warped into each
@@ -314,13 +327,16 @@ def detect_changes(
         m2s.append(m2)
         if nov.novelty_radius > 0 and (change_masks is None or novelty_cue):
             photo_novelty.append(novelty(ren, photo.float()))
-        if novelty_cue:  # the render's colours the photo shows nowhere near: what is gone
+        if novelty_cue or (nov.render_novelty and nov.novelty_radius > 0 and change_masks is None):
+            # the render's colours the photo shows nowhere near: what is gone
             render_novelty.append(novelty(photo.float(), ren))
     masks = change_masks
     if masks is None:
         masks = [a | b for a, b in zip(m1s, m2s, strict=True)]
         if photo_novelty:
             masks = [m | novel_pixels(n, nov) for m, n in zip(masks, photo_novelty, strict=True)]
+        if nov.render_novelty and render_novelty:
+            masks = [m | novel_pixels(n, nov) for m, n in zip(masks, render_novelty, strict=True)]
     novelties = list(zip(photo_novelty, render_novelty, strict=True)) if novelty_cue else None
     seconds["difference"] = time.perf_counter() - t0
     voted = cfg.stage in ("full", "3d")
@@ -378,13 +394,13 @@ def detect_changes(
     if cfg.stage == "full" and cfg.hull_additions:
         objects += _hull_additions(results, masks, components, depths, photos, novelties, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
+    if segmenter is None:
+        segmenter = make_segmenter(cfg.segmenter, cfg.encoder_model, cfg.segmenter_model, cfg.color_region)
     if segmenter is not None:
-        from scar3d_core.detect.validate import ValidateConfig, validate
-
         report("validation", 0.9)
         t0 = time.perf_counter()
         photos = [photo for _, photo in views]
-        validate(results, photos, segmenter, ValidateConfig())
+        validate(results, photos, segmenter, cfg.validate)
         seconds["validation"] = time.perf_counter() - t0
     report("done", 1.0)
     return DetectionResult(results, objects, regions, seconds)

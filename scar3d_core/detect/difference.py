@@ -56,6 +56,10 @@ class DifferenceConfig:
     """Gaussian blur (feature pixels) of D before thresholding (0: none)."""
     min_area_fraction: float = 0.0005
     """Connected mask components smaller than this fraction of the image are dropped."""
+    hysteresis: float = 0.0
+    """Hysteresis thresholding (0: off): a mask also takes the pixels past this fraction of its
+    threshold's distance from the median that are connected to a pixel past the threshold itself,
+    so a change found in part grows over the rest of it without new components being added."""
     novelty_radius: int = 12
     """Colour novelty (ours; 0: off): a photo pixel whose colour the render shows nowhere within this
     many pixels of it also joins the change masks. A blurred render of a textured surface still holds
@@ -72,6 +76,11 @@ class DifferenceConfig:
     """A pixel is novel this many robust standard deviations of the view's novelty above its median ..."""
     novelty_min: float = 0.2
     """... and at least this far from the render's nearest colour (RGB distance, colours in [0, 1])."""
+    render_novelty: bool = False
+    """Also add the render's novel pixels to the change masks: a render pixel whose colour the photo
+    shows nowhere within `novelty_radius` of it (the same map with render and photo swapped, thresholded
+    by the same rule). The removal twin of the above: a removed object leaves its colours in the render
+    only. Needs `novelty_radius`."""
 
 
 def principal_direction(features: Tensor) -> Tensor:
@@ -139,7 +148,26 @@ def directional_masks(
     eps1, eps2 = thresholds(dist, config)
     full = upsample(dist, height, width)
     min_area = int(config.min_area_fraction * height * width)
-    return remove_small(full > eps1, min_area), remove_small(full < eps2, min_area)
+    m1, m2 = remove_small(full > eps1, min_area), remove_small(full < eps2, min_area)
+    if config.hysteresis > 0:
+        med = float(dist.median())
+        low1, low2 = med + config.hysteresis * (eps1 - med), med - config.hysteresis * (med - eps2)
+        m1, m2 = grow_into(m1, full > low1), grow_into(m2, full < low2)
+    return m1, m2
+
+
+def grow_into(seeds: Tensor, allowed: Tensor) -> Tensor:
+    """The 8-connected components of `allowed` [H, W] bool that hold a pixel of `seeds` [H, W] bool
+    (the seeds themselves included). -> [H, W] bool."""
+    from scar3d_core.detect.components import label
+
+    if not bool(seeds.any()):
+        return seeds
+    labels, count = label(allowed | seeds)
+    keep = torch.zeros(count + 1, dtype=torch.bool)
+    keep[labels[seeds]] = True
+    keep[0] = False
+    return keep[labels]
 
 
 def novelty_map(render: Tensor, photo: Tensor, radius: int, sigma: float, scale: int = 1) -> Tensor:
@@ -190,7 +218,11 @@ def novel_pixels(novelty: Tensor, config: DifferenceConfig) -> Tensor:
     h, w = novelty.shape
     rule = replace(config, k_sigma=config.novelty_k_sigma, min_threshold=config.novelty_min)
     eps, _ = thresholds(novelty, rule)
-    return remove_small(novelty > eps, int(config.min_area_fraction * h * w))
+    mask = remove_small(novelty > eps, int(config.min_area_fraction * h * w))
+    if config.hysteresis > 0:
+        med = float(novelty.median())
+        mask = grow_into(mask, novelty > med + config.hysteresis * (eps - med))
+    return mask
 
 
 def remove_small(mask: Tensor, min_area: int) -> Tensor:

@@ -1,7 +1,8 @@
 """The two pluggable models of change detection: a feature encoder and an image segmenter.
 
-Defaults that need no weights live in `encoders.py` and `segmenters.py`; EfficientSAM through
-user-supplied ONNX files in `sam_onnx.py`; ImageNet EfficientNet-Lite0 in `efficientnet.py`.
+Defaults that need no weights live in `encoders.py` and `validate.py` (`ColorRegionSegmenter`);
+EfficientSAM through user-supplied ONNX files in `sam_onnx.py`; ImageNet EfficientNet-Lite0 in
+`efficientnet.py`.
 """
 
 from __future__ import annotations

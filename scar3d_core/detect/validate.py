@@ -151,3 +151,26 @@ def _fill(allowed: np.ndarray, x: int, y: int) -> np.ndarray:
         return np.zeros_like(allowed)
     labels, _ = label(torch.from_numpy(allowed))
     return (labels == labels[y, x]).numpy()
+
+
+SEGMENTERS = ("none", "color-region", "efficientsam-onnx")
+
+
+def make_segmenter(name: str, encoder_model: str | None = None, decoder_model: str | None = None,
+                   color_region: ColorRegionConfig | None = None) -> Segmenter | None:  # fmt: skip
+    """A segmenter by name: 'none' (no validation: None), 'color-region' (no weights) or
+    'efficientsam-onnx' (needs the EfficientSAM encoder and decoder ONNX files)."""
+    if name == "none":
+        return None
+    if name == "color-region":
+        return ColorRegionSegmenter(color_region)
+    if name == "efficientsam-onnx":
+        if not encoder_model or not decoder_model:
+            raise ValueError(
+                "the efficientsam-onnx segmenter needs the EfficientSAM encoder ONNX file (encoder_model) "
+                "and its decoder ONNX file (segmenter_model)"
+            )
+        from scar3d_core.detect.sam_onnx import EfficientSamOnnxSegmenter
+
+        return EfficientSamOnnxSegmenter(encoder_model, decoder_model)
+    raise ValueError(f"unknown segmenter {name!r}: use one of {', '.join(SEGMENTERS)}")

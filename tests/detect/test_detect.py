@@ -352,3 +352,70 @@ def test_too_few_views_needs_two_views_and_two_viewpoints_where_the_batch_has_th
     assert _too_few_views(target, ["v0.png", "v1.png"], elsewhere, cfg)
     assert not _too_few_views(target, ["v0.png", "v1.png"], elsewhere, replace(cfg, viewpoints_of="in-frame"))
     assert _too_few_views(target, ["v0.png", "v1.png"], spread, replace(cfg, viewpoints_of="in-frame"))
+
+
+def test_render_novelty_adds_the_colours_a_removal_took_away() -> None:
+    """`difference.render_novelty`: a removed red cube leaves its colour in the render only; with the
+    feature difference held off, the photo's novelty finds part of what it uncovered (0.28 of it) and
+    the render's finds the cube (0.99)."""
+    cam, room, obj = _scene_with_object()
+    cams = _views(cam)
+    with_obj = GaussianModel.cat([room, obj])
+    with torch.no_grad():
+        photos = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    values = torch.zeros(len(with_obj), 1)
+    values[len(room) :] = 1.0
+    from scar3d_core.render import render_values
+
+    no_difference = DifferenceConfig(k_sigma=1e6, min_threshold=1e6, novelty_radius=6)
+    covered = {}
+    for on in (False, True):
+        cfg = DetectConfig(stage="2d", difference=replace(no_difference, render_novelty=on))
+        result = detect_changes(with_obj, list(zip(cams, photos, strict=True)), cfg)
+        found, total = 0, 0
+        for k, c in enumerate(cams):
+            truth = render_values(with_obj, c, values)[0][..., 0] > 0.5
+            found += int((result.views[k].addition & truth).sum())
+            total += int(truth.sum())
+        covered[on] = found / total
+    assert covered[False] < 0.5 and covered[True] > 0.9, covered
+
+
+def test_the_config_names_the_segmenter_that_validates_the_masks() -> None:
+    """`DetectConfig.segmenter`: 'color-region' snaps every component as `validate.snap` does (removals
+    on the render, additions on the photo); 'none' leaves the masks as the 3D stages drew them."""
+    from scar3d_core.detect.validate import make_segmenter
+
+    cam, room, obj = _scene_with_object()
+    cams = _views(cam)[:3]
+    with_obj = GaussianModel.cat([room, obj])
+    with torch.no_grad():
+        photos = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    views = list(zip(cams, photos, strict=True))
+    plain = detect_changes(with_obj, views, DetectConfig())
+    validated = detect_changes(with_obj, views, DetectConfig(segmenter="color-region"))
+    assert "validation" in validated.seconds and "validation" not in plain.seconds
+    assert any(bool(v.removal.any()) for v in plain.views)
+    for before, after in zip(plain.views, validated.views, strict=True):
+        removal = snap(before.removal, before.render, ColorRegionSegmenter(), ValidateConfig())
+        assert torch.equal(after.removal, removal)
+    assert make_segmenter("none") is None
+    with pytest.raises(ValueError, match="unknown segmenter"):
+        make_segmenter("sam3")
+    with pytest.raises(ValueError, match="decoder ONNX file"):
+        make_segmenter("efficientsam-onnx", encoder_model="encoder.onnx")
+
+
+def test_hysteresis_grows_a_found_change_over_its_weaker_part_only() -> None:
+    """`difference.hysteresis`: pixels past half the threshold join a mask only where they touch a
+    pixel past the threshold; a weak blob on its own stays out."""
+    dist = torch.zeros(60, 60, dtype=torch.float64)
+    dist[10:16, 10:16] = 1.0  # the strong part of a change
+    dist[16:30, 10:16] = 0.6  # its weaker rest, touching it
+    dist[40:50, 40:50] = 0.6  # a weak blob on its own
+    plain = DifferenceConfig(k_sigma=0.0, min_threshold=0.8, peak_fraction=0.0, min_area_fraction=0.0)
+    m1, _ = directional_masks(dist, 60, 60, plain)
+    grown, _ = directional_masks(dist, 60, 60, replace(plain, hysteresis=0.5))
+    assert int(m1.sum()) == 36
+    assert bool(grown[10:30, 10:16].all()) and int(grown.sum()) == 20 * 6
+    assert not bool(grown[40:50, 40:50].any())
