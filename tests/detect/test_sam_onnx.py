@@ -427,3 +427,16 @@ def test_segmenter_checks_what_the_decoder_returns(tmp_path: Path) -> None:
     assert len(seg.segment(constant_image(), torch.tensor(POINTS[:1]))) == 3
     with pytest.raises(OnnxModelError, match=r"for 2 prompts"):
         seg.segment(constant_image(), torch.tensor(POINTS[:2]))
+
+
+def test_the_detect_config_opens_the_onnx_segmenter_from_both_files(tmp_path: Path) -> None:
+    """`DetectConfig(segmenter="efficientsam-onnx", encoder_model=..., segmenter_model=...)`: detection
+    builds the segmenter from the two files, and a wrong decoder file fails as the class does."""
+    from scar3d_core.detect.validate import make_segmenter
+
+    enc = sampling_encoder(tmp_path / "enc.onnx")
+    dec = half_plane_decoder(tmp_path / "dec.onnx", LAYOUTS[next(iter(LAYOUTS))])
+    seg = make_segmenter("efficientsam-onnx", str(enc), str(dec))
+    assert isinstance(seg, EfficientSamOnnxSegmenter) and seg.path == dec
+    with pytest.raises(OnnxModelError, match="decoder"):
+        make_segmenter("efficientsam-onnx", str(enc), str(enc))
