@@ -215,3 +215,30 @@ def test_build_k_trains_its_own_baseline_with_seed_k(tmp_path: Path, monkeypatch
     assert built == [("room0", 0, 77), ("room0.build2", 2, 77)]
     with pytest.raises(ValueError, match="at least 1"):
         suite_module.evaluate_builds(0, "smoke", tmp_path)
+
+
+def test_each_finished_build_is_written_before_the_next_starts(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """`evaluate_builds` keeps every finished build's run on disk: an interrupted run keeps them."""
+    import json
+
+    import pytest
+
+    import scar3d_core.eval.suite as suite_module
+
+    class Stopped(Exception):
+        pass
+
+    def fake_suite(suite: str, work: Path, build: int = 0, **kwargs):  # type: ignore[no-untyped-def]
+        if build == 2:
+            assert json.loads((work / "results.build1.json").read_text())["build"] == 1
+            raise Stopped
+        return _run({"room0_insert1": 0.2 + 0.4 * build}, build)
+
+    monkeypatch.setattr(suite_module, "evaluate_suite", fake_suite)
+    with pytest.raises(Stopped):
+        suite_module.evaluate_builds(3, "standard", tmp_path)
+    kept = [json.loads((tmp_path / f"results.build{k}.json").read_text()) for k in (0, 1)]
+    assert [r["scenarios"]["room0_insert1"]["full"]["f1"] for r in kept] == [0.2, pytest.approx(0.6)]
+    assert not (tmp_path / "results.build2.json").exists()
+    one = suite_module.evaluate_builds(1, "standard", tmp_path / "one")
+    assert one["build"] == 0 and not (tmp_path / "one").exists()

@@ -186,7 +186,10 @@ def evaluate_builds(builds: int, suite: str, work: Path, **kwargs: Any) -> dict[
     """`evaluate_suite` on `builds` baselines of each room (build k trained with seed k), and the
     spread of every figure between them: one build moves single scenarios by up to 0.4 F1 and the
     mean by a few hundredths, so a change is judged on the mean over builds. `kwargs` go to
-    `evaluate_suite`. Returns `combine_builds` of the runs."""
+    `evaluate_suite`. Returns `combine_builds` of the runs.
+
+    With more than one build, each build's run is also written to `work/results.build<k>.json` as
+    soon as it ends, so an interrupted run keeps the builds it finished."""
     if builds < 1:
         raise ValueError(f"builds must be at least 1, got {builds}")
     say = kwargs.get("progress") or (lambda text: None)
@@ -194,6 +197,10 @@ def evaluate_builds(builds: int, suite: str, work: Path, **kwargs: Any) -> dict[
     for k in range(builds):
         say(f"build {k + 1} of {builds}")
         runs.append(evaluate_suite(suite, work, build=k, **kwargs))
+        if builds > 1:
+            path = work / f"results.build{k}.json"
+            write_results(runs[-1], path, None)
+            say(f"build {k + 1} of {builds}: results in {path}")
     return runs[0] if builds == 1 else combine_builds(runs)
 
 
