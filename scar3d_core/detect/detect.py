@@ -284,6 +284,8 @@ def detect_changes(
         )
     report = progress or (lambda stage, fraction: None)
     enc = encoder or make_encoder(cfg.encoder, cfg.encoder_model)
+    if segmenter is None:  # opened first, so a wrong name or file fails before any work
+        segmenter = make_segmenter(cfg.segmenter, cfg.encoder_model, cfg.segmenter_model, cfg.color_region)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     renders, depths, features, ref_features = [], [], [], []
@@ -394,8 +396,6 @@ def detect_changes(
     if cfg.stage == "full" and cfg.hull_additions:
         objects += _hull_additions(results, masks, components, depths, photos, novelties, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
-    if segmenter is None:
-        segmenter = make_segmenter(cfg.segmenter, cfg.encoder_model, cfg.segmenter_model, cfg.color_region)
     if segmenter is not None:
         report("validation", 0.9)
         t0 = time.perf_counter()

@@ -402,6 +402,11 @@ def test_the_config_names_the_segmenter_that_validates_the_masks() -> None:
     assert make_segmenter("none") is None
     with pytest.raises(ValueError, match="unknown segmenter"):
         make_segmenter("sam3")
+    stages: list[str] = []  # a wrong name fails before any stage runs
+    with pytest.raises(ValueError, match="unknown segmenter"):
+        detect_changes(with_obj, views, DetectConfig(segmenter="sam3"),
+                       progress=lambda s, _: stages.append(s))  # fmt: skip
+    assert stages == []
     with pytest.raises(ValueError, match="decoder ONNX file"):
         make_segmenter("efficientsam-onnx", encoder_model="encoder.onnx")
 
