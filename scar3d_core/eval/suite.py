@@ -76,8 +76,7 @@ def evaluate_suite(
 
     With `update`, each scenario's full detection is also turned into a scene update and scored
     against Post-on-Pre and Mixed on the held-out test views (`eval/update_eval.py`)."""
-    from scar3d_core.pipeline import BaselineConfig, build_baseline, cameras_into_bundle_frame, register_batch
-    from scar3d_core.train import TrainConfig
+    from scar3d_core.pipeline import cameras_into_bundle_frame, register_batch
 
     say = progress or (lambda text: None)
     cfg = config or DetectConfig()
@@ -96,13 +95,7 @@ def evaluate_suite(
             say(f"{name}: generating")
             generate_scenario(folder, configs[name])
         room = name.split("_")[0]
-        bundle_dir = work / "bundles" / (room if build == 0 else f"{room}.build{build}")
-        if not (bundle_dir / "manifest.json").exists():
-            say(f"{room}: building the baseline" + (f" (build {build})" if build else ""))
-            train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes, seed=build)
-            if iterations is not None:
-                train = replace(train, iterations=iterations)
-            build_baseline(folder / "pre" / "images", bundle_dir, BaselineConfig(train=train), site=room)
+        bundle_dir = ensure_baseline(work, name, build, minutes, iterations, say)
         bundle = load_bundle(bundle_dir)
         if room not in out["baselines"]:
             out["baselines"][room] = _baseline_build(bundle_dir)
@@ -133,18 +126,7 @@ def evaluate_suite(
             if result is None:
                 entry[row] = {"f1": 0.0, "iou": 0.0, "precision": 0.0, "recall": 0.0, "seconds": 0.0}
                 continue
-            pa = [v.addition.numpy() for v in result.views]
-            pr = [v.removal.numpy() for v in result.views]
-            s: dict[str, Any] = dict(batch_scores(pa, pr, gt_add, gt_rem).to_dict())
-            s["seconds"] = seconds
-            s["stages"] = {k: round(v, 2) for k, v in result.seconds.items()}
-            s["objects"] = [o.to_dict() for o in result.objects]
-            owners = [v.owner.numpy() for v in result.views if v.owner is not None]
-            if len(owners) == len(result.views):
-                labels = {o.id: o.label for o in result.objects}
-                s["objects_correct"], s["objects_judged"] = object_label_accuracy(
-                    owners, labels, gt_add, gt_rem
-                )
+            s = score_detection(result, gt_add, gt_rem, seconds)
             if row == "full":
                 s["targets"] = _target_scores(bundle, folder, result, replace(cfg, stage=row))
             entry[row] = s
@@ -180,6 +162,52 @@ def evaluate_suite(
         if walk:
             out["update_walk_means"] = walk
     return out
+
+
+def ensure_baseline(
+    work: Path,
+    scenario: str,
+    build: int = 0,
+    minutes: float | None = 10.0,
+    iterations: int | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> Path:
+    """The baseline bundle of a suite scenario's room (`work/bundles/<room>`, or `<room>.build<k>`
+    for build k), built from `work/suite/<scenario>/pre/images` when it is not there yet (trained
+    with seed `build`, for `iterations` steps or `minutes`, as `evaluate_suite` says)."""
+    from scar3d_core.pipeline import BaselineConfig, build_baseline
+    from scar3d_core.train import TrainConfig
+
+    room = scenario.split("_")[0]
+    bundle_dir = work / "bundles" / (room if build == 0 else f"{room}.build{build}")
+    if not (bundle_dir / "manifest.json").exists():
+        if progress:
+            progress(f"{room}: building the baseline" + (f" (build {build})" if build else ""))
+        train = replace(TrainConfig(), max_seconds=None if minutes is None else 60 * minutes, seed=build)
+        if iterations is not None:
+            train = replace(train, iterations=iterations)
+        images = work / "suite" / scenario / "pre" / "images"
+        build_baseline(images, bundle_dir, BaselineConfig(train=train), site=room)
+    return bundle_dir
+
+
+def score_detection(
+    result: DetectionResult, gt_add: list[np.ndarray], gt_rem: list[np.ndarray], seconds: float
+) -> dict[str, Any]:
+    """One detection's scores against the ground truth of its views (each `[H, W]` bool, in the
+    order of `result.views`): `batch_scores`, the seconds and seconds per stage, the change
+    objects, and how many of them are labelled right (`objects_correct` of `objects_judged`)."""
+    pa = [v.addition.numpy() for v in result.views]
+    pr = [v.removal.numpy() for v in result.views]
+    s: dict[str, Any] = dict(batch_scores(pa, pr, gt_add, gt_rem).to_dict())
+    s["seconds"] = seconds
+    s["stages"] = {k: round(v, 2) for k, v in result.seconds.items()}
+    s["objects"] = [o.to_dict() for o in result.objects]
+    owners = [v.owner.numpy() for v in result.views if v.owner is not None]
+    if len(owners) == len(result.views):
+        labels = {o.id: o.label for o in result.objects}
+        s["objects_correct"], s["objects_judged"] = object_label_accuracy(owners, labels, gt_add, gt_rem)
+    return s
 
 
 def evaluate_builds(builds: int, suite: str, work: Path, **kwargs: Any) -> dict[str, Any]:
