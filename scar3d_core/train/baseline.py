@@ -160,7 +160,15 @@ def init_from_points(
     )
 
 
-class _Trainer:
+class GaussianTrainer:
+    """Trainable parameters of a model with one Adam group per parameter, and the 3DGS
+    densification (clone, split, prune) that keeps Adam's state with the Gaussians it keeps.
+
+    Learning rates are `cfg`'s, the centres' times `extent` (the scene's size, or the depth of the
+    region a scene update fits). Screen-space gradients are gathered in `grad_accum` /
+    `grad_count` by the caller (one entry per Gaussian, [N]). `origin` [N] int64 says which
+    Gaussian of the initial model each one is, or descends from by cloning and splitting."""
+
     def __init__(self, model: GaussianModel, extent: float, cfg: TrainConfig) -> None:
         self.cfg = cfg
         self.extent = extent
@@ -168,6 +176,7 @@ class _Trainer:
         self._make_optimizer()
         self.grad_accum = torch.zeros(len(model))
         self.grad_count = torch.zeros(len(model))
+        self.origin = torch.arange(len(model))
 
     def _lrs(self) -> dict[str, float]:
         c = self.cfg
@@ -201,8 +210,11 @@ class _Trainer:
         if g is not None and g.shape[1] > 1:
             g[:, 1:] *= self.cfg.lr_sh_rest_factor
 
-    def edit(self, keep: Tensor, extra: dict[str, Tensor] | None = None) -> None:
-        """Keep the Gaussians in `keep` [N] bool, append `extra`; Adam state follows, new ones start at 0."""
+    def edit(
+        self, keep: Tensor, extra: dict[str, Tensor] | None = None, extra_origin: Tensor | None = None
+    ) -> None:
+        """Keep the Gaussians in `keep` [N] bool, append `extra` (whose `origin` is `extra_origin`
+        [E] int64; None: -1, none); Adam state follows, new ones start at 0."""
         state = {}
         for group in self.opt.param_groups:
             name, p = group["name"], group["params"][0]
@@ -226,8 +238,21 @@ class _Trainer:
         n_extra = 0 if not extra else len(extra["means"])
         self.grad_accum = torch.cat([self.grad_accum[keep], torch.zeros(n_extra)])
         self.grad_count = torch.cat([self.grad_count[keep], torch.zeros(n_extra)])
+        new_origin = torch.full((n_extra,), -1, dtype=torch.int64) if extra_origin is None else extra_origin
+        self.origin = torch.cat([self.origin[keep], new_origin])
+
+    def gather_gradients(self, means2d_grad: Tensor, visible: Tensor, width: int, height: int) -> None:
+        """Add one step's screen-space centre gradients ([N, 2] pixels, of the Gaussians `visible`
+        [N] bool in a `width` x `height` view) to the densification statistics, in NDC units
+        (x 0.5 W, 0.5 H), the reference threshold's unit."""
+        g = means2d_grad * torch.tensor([0.5 * width, 0.5 * height])
+        self.grad_accum[visible] += g[visible].norm(dim=1)
+        self.grad_count[visible] += 1
 
     def densify(self, gen: torch.Generator) -> None:
+        """Clone the small Gaussians and split the big ones (`percent_dense` x extent) whose mean
+        screen-space gradient is at least `densify_grad_threshold`, up to `max_gaussians` in all;
+        drop those less opaque than `prune_opacity`; reset the gradient statistics."""
         c = self.cfg
         with torch.no_grad():
             grads = self.grad_accum / self.grad_count.clamp_min(1)
@@ -263,7 +288,8 @@ class _Trainer:
                     v = self.params[k].detach()[split]
                     extra[k].append(v.repeat(2, *([1] * (v.ndim - 1))))
             prune = (opac < c.prune_opacity) | split
-            self.edit(~prune, {k: torch.cat(v) for k, v in extra.items()})
+            origin = torch.cat([self.origin[clone], self.origin[split].repeat(2)])
+            self.edit(~prune, {k: torch.cat(v) for k, v in extra.items()}, origin)
             self.grad_accum.zero_()
             self.grad_count.zero_()
 
@@ -343,7 +369,7 @@ def train_baseline(
                    for m, img in zip(weights, imgs, strict=True)]  # fmt: skip
         cameras, images = cams, imgs
     extent = _scene_extent(cameras)
-    trainer = _Trainer(init_from_points(points.float(), colors.float(), cfg, gen), extent, cfg)
+    trainer = GaussianTrainer(init_from_points(points.float(), colors.float(), cfg, gen), extent, cfg)
     poses = _PoseCorrections(cameras, extent, cfg.pose_lr) if cfg.pose_lr > 0 else None
     bg = torch.tensor(cfg.background)
     raster = RasterConfig()
@@ -382,11 +408,7 @@ def train_baseline(
             paused += time.perf_counter() - t0
         with torch.no_grad():
             if step <= cfg.densify_until and out.means2d.grad is not None:
-                # Pixel gradients to NDC gradients (x 0.5 W, 0.5 H), the reference threshold's unit.
-                g = out.means2d.grad * torch.tensor([0.5 * cam.width, 0.5 * cam.height])
-                vis = out.visible
-                trainer.grad_accum[vis] += g[vis].norm(dim=1)
-                trainer.grad_count[vis] += 1
+                trainer.gather_gradients(out.means2d.grad, out.visible, cam.width, cam.height)
             if cfg.densify_from <= step <= cfg.densify_until and step % cfg.densify_every == 0:
                 trainer.densify(gen)
             if cfg.opacity_reset_every and step % cfg.opacity_reset_every == 0 and step < cfg.densify_until:

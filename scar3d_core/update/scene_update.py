@@ -44,10 +44,34 @@ from scar3d_core.render import rasterize
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import SH_C0, GaussianModel, num_sh_bases
+from scar3d_core.train.baseline import GaussianTrainer, TrainConfig
 from scar3d_core.update.footprint import Footprint, FootprintConfig, anchor_cameras, footprint
 from scar3d_core.update.verify import VerifyConfig, verify
 
 Progress = Callable[[str, float], None]
+
+
+@dataclass(frozen=True)
+class DensifyConfig:
+    """3DGS densification of the new Gaussians while they are fitted (ALGORITHM.md section 6:
+    "then densify inside the region"): the seeds are one per `seed_stride` pixels of one view, too
+    few for the detail of a close-up, so the ones whose screen-space gradient stays high are
+    cloned (small) or split (big) as in the baseline's training. Baseline Gaussians never are."""
+
+    every: int = 0
+    """Densify every this many fitting steps (0: never)."""
+    start: int = 50
+    """First step at which to densify."""
+    until: int = 250
+    """No densification after this step (the last steps fit what is there)."""
+    grad_threshold: float = 2e-4
+    """Mean screen-space (NDC) gradient of a centre above which it is cloned or split."""
+    percent_dense: float = 0.01
+    """New Gaussians larger than this fraction of the change's depth are split, smaller cloned."""
+    max_factor: float = 4.0
+    """At most this many times the number of seeds in all."""
+    prune_opacity: float = 0.005
+    """New Gaussians less opaque than this are dropped when densifying."""
 
 
 @dataclass(frozen=True)
@@ -96,6 +120,8 @@ class UpdateConfig:
     """Learning rate of the log-scales."""
     lr_quats: float = 1e-3
     """Learning rate of the rotations."""
+    densify: DensifyConfig = field(default_factory=DensifyConfig)
+    """Step 2: densification of the new Gaussians inside the change regions (off by default)."""
     voting: VotingConfig = field(default_factory=VotingConfig)
     """Step 3: voting over the new Gaussians with the change masks."""
     prune: PruneConfig = field(default_factory=PruneConfig)
@@ -126,7 +152,7 @@ class UpdateResult:
 
     model: GaussianModel
     removed: int  # baseline Gaussians deleted
-    seeded: int  # new Gaussians before selection
+    seeded: int  # new Gaussians before selection (the seeds and what densification made of them)
     added: int  # new Gaussians kept
     iterations: int
     seconds: dict[str, float]
@@ -195,8 +221,10 @@ def update_scene(
     seconds["seed"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     windows = _windows(base, changed, feet, rings, cfg)
-    fitted, iterations = _fit(base, GaussianModel.cat([seeds, ring_seeds]), windows, cfg,
-                              lambda f: report("fitting", 0.1 + 0.8 * f))  # fmt: skip
+    fitted, origin, iterations = _fit(GaussianModel.cat([seeds, ring_seeds]), windows, cfg,
+                                      lambda f: report("fitting", 0.1 + 0.8 * f))  # fmt: skip
+    # what fills a removal: the seeds on removal pixels and on the rings, and their offspring
+    fills = torch.cat([fills, torch.ones(len(ring_seeds), dtype=torch.bool)])[origin]
     seconds["fit"] = time.perf_counter() - t0
     report("selecting", 0.9)
     t0 = time.perf_counter()
@@ -204,9 +232,8 @@ def update_scene(
             for v, f in zip(changed, feet, strict=True)]  # fmt: skip
     if rings:  # what fills a removal must stay inside its footprint in the anchors too
         judges = post + [(f.camera, f.ring | f.object) for f in rings]
-        filling = torch.cat([torch.nonzero(fills).squeeze(1), torch.arange(len(seeds), len(fitted))])
         chosen = torch.cat([_select(base, fitted, post, torch.nonzero(~fills).squeeze(1), cfg),
-                            _select(base, fitted, judges, filling, cfg)])  # fmt: skip
+                            _select(base, fitted, judges, torch.nonzero(fills).squeeze(1), cfg)])  # fmt: skip
     else:
         chosen = _select(base, fitted, post, torch.arange(len(fitted)), cfg)
     seconds["select"] = time.perf_counter() - t0
@@ -366,34 +393,48 @@ def _crops(base: GaussianModel, camera: Camera, region: Tensor, foot: Footprint 
     return out
 
 
-def _fit(base: GaussianModel, seeds: GaussianModel, crops: list[Window], cfg: UpdateConfig,
-         report: Callable[[float], None]) -> tuple[GaussianModel, int]:  # fmt: skip
+def _fit(seeds: GaussianModel, crops: list[Window], cfg: UpdateConfig,
+         report: Callable[[float], None]) -> tuple[GaussianModel, Tensor, int]:  # fmt: skip
     """Optimise the seeds in the windows with the baseline frozen (seeds outside every window only
-    move through the selection afterwards)."""
+    move through the selection afterwards), densifying them as `cfg.densify` says.
+
+    Returns the fitted Gaussians, [F] int64: which seed each one is or descends from, and the
+    steps run."""
     if len(seeds) == 0 or cfg.iterations <= 0 or not crops:
-        return seeds, 0
+        return seeds, torch.arange(len(seeds)), 0
     centre = crops[0][0].center.to(seeds.dtype)
     depth = float(torch.linalg.norm(seeds.means - centre, dim=1).median())
-    params, opt = adam_over(seeds, {"means": cfg.lr_means * depth, "quats": cfg.lr_quats,
-                                    "log_scales": cfg.lr_scales, "opacity_logits": cfg.lr_opacity,
-                                    "sh": cfg.lr_sh_dc})  # fmt: skip
+    d = cfg.densify
+    train = TrainConfig(lr_means=cfg.lr_means, lr_quats=cfg.lr_quats, lr_scales=cfg.lr_scales,
+                        lr_opacity=cfg.lr_opacity, lr_sh_dc=cfg.lr_sh_dc, prune_opacity=d.prune_opacity,
+                        densify_grad_threshold=d.grad_threshold, percent_dense=d.percent_dense,
+                        max_gaussians=int(d.max_factor * len(seeds)))  # fmt: skip
+    trainer = GaussianTrainer(seeds, depth, train)  # centres' rate x the change's depth
     gen = torch.Generator().manual_seed(cfg.seed)
+    split_gen = torch.Generator().manual_seed(cfg.seed + 1)
     start = time.perf_counter()
     done = 0
     for step in range(cfg.iterations):
         if cfg.max_seconds is not None and time.perf_counter() - start > cfg.max_seconds:
             break
         cam, target, weight, frozen = crops[int(torch.randint(len(crops), (1,), generator=gen))]
-        current = GaussianModel(**params)
-        out = rasterize(GaussianModel.cat([frozen, current]), cam, config=cfg.raster)
+        out = rasterize(GaussianModel.cat([frozen, trainer.model()]), cam, config=cfg.raster)
+        densifying = d.every > 0 and step < d.until
+        if densifying:
+            out.means2d.retain_grad()
         loss = photometric_loss(out.color, target, cfg.lambda_dssim, weight)
-        opt.zero_grad(set_to_none=True)
+        trainer.opt.zero_grad(set_to_none=True)
         loss.backward()
-        opt.step()
+        trainer.opt.step()
         done = step + 1
+        if densifying and out.means2d.grad is not None:
+            n = len(frozen)
+            trainer.gather_gradients(out.means2d.grad[n:], out.visible[n:], cam.width, cam.height)
+            if done >= d.start and done % d.every == 0:
+                trainer.densify(split_gen)
         if step % 25 == 0:
             report(step / cfg.iterations)
-    return GaussianModel(**{k: v.detach() for k, v in params.items()}), done
+    return trainer.model().detach(), trainer.origin, done
 
 
 def _select(base: GaussianModel, fitted: GaussianModel, judges: list[tuple[Camera, Tensor]],
