@@ -76,11 +76,11 @@ class DifferenceConfig:
     """A pixel is novel this many robust standard deviations of the view's novelty above its median ..."""
     novelty_min: float = 0.2
     """... and at least this far from the render's nearest colour (RGB distance, colours in [0, 1])."""
-    render_novelty: bool = False
+    render_novelty: bool = True
     """Also add the render's novel pixels to the change masks: a render pixel whose colour the photo
     shows nowhere within `novelty_radius` of it (the same map with render and photo swapped, thresholded
     by the same rule). The removal twin of the above: a removed object leaves its colours in the render
-    only. Needs `novelty_radius`."""
+    only. Needs `novelty_radius`. On by default since the seventeenth session (docs/detection.md)."""
 
 
 def principal_direction(features: Tensor) -> Tensor:
