@@ -43,7 +43,9 @@ def test_a_removal_deletes_the_object_and_keeps_the_rest_bit_for_bit() -> None:
         assert psnr(a, p, m) > psnr(b, p, m) + 5.0
 
 
-def test_an_addition_is_fitted_inside_its_masks_only() -> None:
+def addition_case():  # type: ignore[no-untyped-def]
+    """The toy room without its cube, photographed with it: (room, cameras, photos [H, W, 3], the
+    cube's masks [H, W] bool, the post views with those masks as additions)."""
     cam, room, obj = _scene_with_object()
     with_obj = GaussianModel.cat([room, obj])
     cams = _views(cam)
@@ -51,6 +53,11 @@ def test_an_addition_is_fitted_inside_its_masks_only() -> None:
         photos = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
     masks = _object_masks(with_obj, len(room), cams)
     views = [UpdateView(c, p, m, torch.zeros_like(m)) for c, p, m in zip(cams, photos, masks, strict=True)]
+    return room, cams, photos, masks, views
+
+
+def test_an_addition_is_fitted_inside_its_masks_only() -> None:
+    room, cams, photos, masks, views = addition_case()
     out = update_scene(room, views, torch.zeros(0, dtype=torch.int64), FAST)
     assert out.removed == 0 and 0 < out.added <= out.seeded
     for name, value in out.model.parameters().items():
@@ -97,13 +104,7 @@ def test_densification_adds_new_gaussians_inside_the_change_only() -> None:
 
     from scar3d_core.update.scene_update import DensifyConfig
 
-    cam, room, obj = _scene_with_object()
-    with_obj = GaussianModel.cat([room, obj])
-    cams = _views(cam)
-    with torch.no_grad():
-        photos = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
-    masks = _object_masks(with_obj, len(room), cams)
-    views = [UpdateView(c, p, m, torch.zeros_like(m)) for c, p, m in zip(cams, photos, masks, strict=True)]
+    room, cams, photos, masks, views = addition_case()
     sparse = replace(FAST, seed_stride=6, seed_scale=0.5)
     grow = replace(sparse, densify=DensifyConfig(every=20, start=20, until=100, grad_threshold=1e-5))
     plain = update_scene(room, views, torch.zeros(0, dtype=torch.int64), sparse)
