@@ -12,13 +12,15 @@ every figure with the registrations.
         --config novelty='{"difference": {"render_novelty": true}}' [--config name=file.json ...] \\
         [--suite standard --suite nochange] [--scenarios room0_insert1,...] [--out sweep.json]
 
-The default configuration always runs first (named `default`). Prints per scenario the F1 of each
-configuration, the means over the scenarios with a change, the single-object mean, and for the
-control batches (no change) the share of their pixels masked and the change objects found.
+The default configuration runs first (named `default`; `--no-default` leaves it out: detection on
+the same registrations gives the same masks, so an earlier sweep's figures still hold). Prints per
+scenario the F1 of each configuration, the means over the scenarios with a change, the
+single-object mean, and for the control batches (no change) the share of their pixels masked and
+the change objects found.
 
-With `--update NAME=JSON` (UpdateConfig fields; repeatable), the default detection of each
-scenario is also turned into a scene update with each update configuration and scored on the
-scenario's held-out test and walk views (`eval/update_eval.py`, the baseline and our update only).
+With `--update NAME=JSON` (UpdateConfig fields; repeatable), the first configuration's detection
+of each scenario is also turned into a scene update with each update configuration and scored on
+the scenario's held-out test and walk views (`eval/update_eval.py`, the baseline and our update).
 """
 
 from __future__ import annotations
@@ -153,7 +155,7 @@ def sweep(
                 result = detect_changes(bundle.model, views, cfg, baseline_photos=photos)
                 s = score_detection(result, gt_add, gt_rem, time.perf_counter() - t0)
                 entry[cname] = s
-                if cname == "default" and updates and s["views"] > 0:
+                if cname == next(iter(configs)) and updates and s["views"] > 0:
                     photos_post = [p for _, p in views]
                     out.setdefault("updates", {})[name] = run_updates(
                         bundle, folder, result, photos_post, updates
@@ -226,12 +228,19 @@ def main() -> None:
     parser.add_argument("--scenarios", default="", help="comma-separated scenario names (default: all)")
     parser.add_argument("--config", action="append", default=[], help="NAME=JSON or NAME=FILE.json")
     parser.add_argument("--update", action="append", default=[], help="NAME=JSON of UpdateConfig fields")
+    parser.add_argument(
+        "--no-default",
+        action="store_true",
+        help="skip the defaults (detection is repeatable on the same registrations)",
+    )
     parser.add_argument("--iterations", type=int, default=None, help="training steps of baselines built here")
     parser.add_argument("--minutes", type=float, default=0, help="time cap of baselines built here (0: none)")
     parser.add_argument("--build", type=int, default=0, help="which build of each room's baseline")
     parser.add_argument("--out", type=Path, default=None, help="results JSON (default WORK/sweep.json)")
     args = parser.parse_args()
-    configs: dict[str, dict[str, Any]] = {"default": {}}
+    configs: dict[str, dict[str, Any]] = {} if args.no_default else {"default": {}}
+    if args.no_default and not args.config:
+        raise SystemExit("--no-default needs at least one --config")
     for text in args.config:
         name, data = parse_config(text)
         configs[name] = data
