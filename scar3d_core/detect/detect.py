@@ -93,6 +93,10 @@ class DetectConfig:
     mask_share: float = 0.25
     """A pixel belongs to a removal's footprint when the region's kept Gaussians render at least
     this share of it (the footprint completes what the 2D mask missed)."""
+    footprint_reach: int = -1
+    """How far (pixels) a removal's footprint may complete the mask beyond the mask components the
+    region took in that view: -1 anywhere (a region that took no component there still draws its
+    footprint), 0 never, k within k pixels of its own components."""
     component_support: float = 0.05
     """A component of the 2D mask M is kept when some region's Gaussians render at least this mean
     share of it (multi-view support); it takes that region's label. 0 keeps every component."""
@@ -707,6 +711,8 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
         for r, region in enumerate(regions):  # removal footprints complete what M missed
             if region.label == REMOVAL:
                 footprint = share[..., r] >= cfg.mask_share
+                if cfg.footprint_reach >= 0:
+                    footprint &= dilate(owner == r, cfg.footprint_reach)
                 removal |= footprint
                 owner[footprint & (owner < 0)] = r
         view.removal = removal

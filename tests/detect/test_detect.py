@@ -424,3 +424,31 @@ def test_hysteresis_grows_a_found_change_over_its_weaker_part_only() -> None:
     assert int(m1.sum()) == 36
     assert bool(grown[10:30, 10:16].all()) and int(grown.sum()) == 20 * 6
     assert not bool(grown[40:50, 40:50].any())
+
+
+@pytest.mark.parametrize(("reach", "far_kept"), [(-1, True), (3, False), (0, False)])
+def test_footprint_reach_limits_what_a_removal_footprint_completes(reach: int, far_kept: bool) -> None:
+    """`DetectConfig.footprint_reach`: region 0 takes the mask's one component and its footprint
+    runs 2 px past it; region 1 takes no component, its footprint lies far away. -1 lets both
+    footprints complete the mask (region 1 becomes an object), 3 only region 0's next to its
+    component, 0 none."""
+    from scar3d_core.detect.detect import ViewResult, _fill_masks
+    from scar3d_core.detect.regions import Region
+
+    h = w = 20
+    mask = torch.zeros(h, w, dtype=torch.bool)
+    mask[2:6, 2:6] = True
+    shares = torch.zeros(h, w, 4)  # channels: region r's selected (r), region r's kept (2 + r)
+    shares[2:6, 2:8, 2] = 0.9  # region 0: the component and 2 px to its right
+    shares[14:18, 14:18, 3] = 0.9  # region 1: elsewhere only
+    regions = [
+        Region(r, "removal", torch.arange(3), torch.arange(3), 1.0, [0.0] * 3, [1.0] * 3) for r in (0, 1)
+    ]
+    empty = torch.zeros(h, w, dtype=torch.bool)
+    view = ViewResult("v", default_camera(w, h), empty, empty, empty, empty, torch.zeros(h, w, 3))
+    objects, _ = _fill_masks([view], [mask], [label(mask)], [shares], regions, [0, 1],
+                             replace(DetectConfig(), footprint_reach=reach))  # fmt: skip
+    assert bool(view.removal[2:6, 2:6].all())
+    assert bool(view.removal[2:6, 6:8].all()) == (reach != 0)
+    assert bool(view.removal[14:18, 14:18].any()) == far_kept
+    assert sorted(o.id for o in objects) == ([0, 1] if far_kept else [0])
