@@ -155,6 +155,10 @@ def sweep(
                 result = detect_changes(bundle.model, views, cfg, baseline_photos=photos)
                 s = score_detection(result, gt_add, gt_rem, time.perf_counter() - t0)
                 entry[cname] = s
+                masked = 100 * s["false_positive_rate"]
+                print(f"{name} {cname}: F1 {s['f1']:.3f} IoU {s['iou']:.3f} P {s['precision']:.3f} "
+                      f"R {s['recall']:.3f} objects {len(s['objects'])} masked {masked:.2f}% "
+                      f"({s['seconds']:.0f} s)", flush=True)  # fmt: skip
                 if cname == next(iter(configs)) and updates and s["views"] > 0:
                     photos_post = [p for _, p in views]
                     out.setdefault("updates", {})[name] = run_updates(
