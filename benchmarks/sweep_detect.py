@@ -104,8 +104,9 @@ def run_updates(
     scene = load_scene(folder)
     mapped = cameras_into_bundle_frame(bundle, scene.cameras)
     out = {}
-    for name, data in updates.items():
-        cfg = UpdateEvalConfig(update=config_from_dict(UpdateConfig, data), rows=("baseline", "ours"))
+    for k, (name, data) in enumerate(updates.items()):  # G_pre (and its second batch) once, with the first
+        rows = ("baseline", "ours") if k == 0 else ("ours",)
+        cfg = UpdateEvalConfig(update=config_from_dict(UpdateConfig, data), rows=rows)
         u = evaluate_update(bundle, scene, mapped, detection, photos, cfg)
         u.pop("lpips", None)
         out[name] = u

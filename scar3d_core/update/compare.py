@@ -18,7 +18,8 @@ from scar3d_core.render import rasterize
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
-from scar3d_core.update.scene_update import adam_over, photometric_loss
+from scar3d_core.train.baseline import GaussianTrainer, TrainConfig
+from scar3d_core.update.scene_update import photometric_loss
 
 
 @dataclass(frozen=True)
@@ -62,20 +63,20 @@ def finetune(
         raise ValueError("finetune needs one photo per camera and at least one camera")
     centres = torch.stack([c.center.double() for c in cameras])
     extent = float(torch.linalg.norm(centres - centres.mean(0), dim=1).max()) * cfg.extent_margin or 1.0
-    params, opt = adam_over(model, {"means": cfg.lr_means * extent, "quats": cfg.lr_quats,
-                                    "log_scales": cfg.lr_scales, "opacity_logits": cfg.lr_opacity,
-                                    "sh": cfg.lr_sh_dc})  # fmt: skip
+    train = TrainConfig(lr_means=cfg.lr_means, lr_quats=cfg.lr_quats, lr_scales=cfg.lr_scales,
+                        lr_opacity=cfg.lr_opacity, lr_sh_dc=cfg.lr_sh_dc,
+                        lr_sh_rest_factor=cfg.lr_sh_rest_factor)  # fmt: skip
+    trainer = GaussianTrainer(model, extent, train)
     gen = torch.Generator().manual_seed(cfg.seed)
     for step in range(cfg.iterations):
         k = int(torch.randint(len(cameras), (1,), generator=gen))
         photo = photos[k].to(model.dtype)
-        out = rasterize(GaussianModel(**params), cameras[k], config=cfg.raster)
+        out = rasterize(trainer.model(), cameras[k], config=cfg.raster)
         loss = photometric_loss(out.color, photo, cfg.lambda_dssim)
-        opt.zero_grad(set_to_none=True)
+        trainer.opt.zero_grad(set_to_none=True)
         loss.backward()
-        if params["sh"].grad is not None and params["sh"].shape[1] > 1:
-            params["sh"].grad[:, 1:] *= cfg.lr_sh_rest_factor
-        opt.step()
+        trainer.sh_grad_scale()
+        trainer.opt.step()
         if progress is not None and step % 25 == 0:
             progress(step / cfg.iterations)
-    return GaussianModel(**{k: v.detach() for k, v in params.items()})
+    return trainer.model().detach()

@@ -319,15 +319,6 @@ def _gaussians(base: GaussianModel, means: list[Tensor], colors: list[Tensor], s
     )
 
 
-def adam_over(
-    model: GaussianModel, lrs: dict[str, float]
-) -> tuple[dict[str, torch.nn.Parameter], torch.optim.Adam]:
-    """Trainable copies of a model's parameters and an Adam with one group (learning rate) per parameter."""
-    params = {k: torch.nn.Parameter(v.detach().clone()) for k, v in model.parameters().items()}
-    opt = torch.optim.Adam([{"params": [p], "lr": lrs[k]} for k, p in params.items()], eps=1e-15)
-    return params, opt
-
-
 def photometric_loss(
     image: Tensor, target: Tensor, lambda_dssim: float, weight: Tensor | None = None
 ) -> Tensor:
