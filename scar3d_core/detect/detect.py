@@ -47,6 +47,7 @@ from scar3d_core.detect.reference import (
     reference_images,
     surface_depth,
 )
+from scar3d_core.detect.refine import RefineConfig, differing_pixels
 from scar3d_core.detect.regions import ADDITION, REMOVAL, Region, RegionConfig, cluster, make_regions
 from scar3d_core.detect.residual import (
     ResidualVoteConfig,
@@ -179,6 +180,9 @@ class DetectConfig:
     """'depth': the pixels whose depth is compared with the ring around them: 'component' (a
     component of the mask M that the region supports) or 'footprint' (where the region's selected
     Gaussians render at least `mask_share` of the pixel; independent of how wide M is)."""
+    refine: RefineConfig = field(default_factory=RefineConfig)
+    """Pixel refinement of the final masks (`refine.py`): a mask pixel stays where the photo and the
+    render differ in chromaticity or clearly in colour (masks run past the objects' outlines)."""
     segmenter: str = "none"
     """Segmentation validation (`validate.py`, ALGORITHM.md section 5): 'none' (off), 'color-region'
     (a colour flood fill, no weights) or 'efficientsam-onnx' (`encoder_model` and `segmenter_model`).
@@ -399,6 +403,8 @@ def detect_changes(
     objects = _masks(results, masks, components, shares, regions, cfg)
     if cfg.stage == "full" and cfg.hull_additions:
         objects += _hull_additions(results, masks, components, depths, photos, novelties, objects, cfg)
+    if cfg.refine.enabled:
+        objects = _refine_masks(results, photos, objects, cfg.refine)
     seconds["masks"] = time.perf_counter() - t0
     if segmenter is not None:
         report("validation", 0.9)
@@ -728,6 +734,31 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
                             len(r.kept) if r.label == REMOVAL else len(r.members), seen[r.id])
                for r in regions if seen[r.id]]  # fmt: skip
     return objects, seen
+
+
+def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list[ChangeObject],
+                  cfg: RefineConfig) -> list[ChangeObject]:  # fmt: skip
+    """Cut every view's masks down to the pixels where its photo ([H, W, 3]) and render differ
+    (`refine.differing_pixels`); owners, per-view region counts and the objects' views follow. An
+    object left with no pixel in any view is dropped."""
+    for view, photo in zip(results, photos, strict=True):
+        keep = differing_pixels(photo, view.render, cfg, outside=~view.change)
+        view.addition = view.addition & keep
+        view.removal = view.removal & keep
+        if view.owner is None:
+            continue
+        view.owner = torch.where(view.change, view.owner, -1)
+        kept: dict[int, dict[str, object]] = {}
+        for entry in view.regions:  # one entry per object (the hull may list an object twice)
+            oid = int(entry["object"])  # type: ignore[call-overload]
+            px = int((view.owner == oid).sum())
+            if px and oid not in kept:
+                kept[oid] = {**entry, "pixels": px}
+        view.regions = list(kept.values())
+    for obj in objects:
+        obj.views = [v.name for v in results
+                     if v.owner is not None and bool((v.owner == obj.id).any())]  # fmt: skip
+    return [obj for obj in objects if obj.views]
 
 
 def _hull_additions(

@@ -452,3 +452,36 @@ def test_footprint_reach_limits_what_a_removal_footprint_completes(reach: int, f
     assert bool(view.removal[2:6, 6:8].all()) == (reach != 0)
     assert bool(view.removal[14:18, 14:18].any()) == far_kept
     assert sorted(o.id for o in objects) == ([0, 1] if far_kept else [0])
+
+
+def test_refinement_cuts_the_toy_masks_to_where_photo_and_render_differ() -> None:
+    """`DetectConfig.refine`: on the toy removal and addition the refined masks are the unrefined
+    ones cut to `differing_pixels`, at least as precise against the object's footprint, the
+    objects and their per-view pixel counts follow the cut masks."""
+    from scar3d_core.detect.refine import RefineConfig, differing_pixels
+    from scar3d_core.render import render_values
+
+    cam, room, obj = _scene_with_object()
+    cams = _views(cam)
+    with_obj = GaussianModel.cat([room, obj])
+    values = torch.zeros(len(with_obj), 1)
+    values[len(room) :] = 1.0
+    on, off = DetectConfig(), replace(DetectConfig(), refine=RefineConfig(enabled=False))
+    assert on.refine.enabled  # the default
+    for model, scene in ((with_obj, room), (room, with_obj)):  # removal, addition
+        with torch.no_grad():
+            photos = [rasterize(scene, c).color.clamp(0, 1).float() for c in cams]
+        views = list(zip(cams, photos, strict=True))
+        plain, refined = detect_changes(model, views, off), detect_changes(model, views, on)
+        assert refined.objects and {o.label for o in refined.objects} == {o.label for o in plain.objects}
+        for k, c in enumerate(cams):
+            before, after = plain.views[k].change, refined.views[k].change
+            keep = differing_pixels(photos[k], plain.views[k].render, on.refine, outside=~before)
+            assert torch.equal(after, before & keep)
+            assert int(after.sum()) < int(before.sum())  # the toy masks run past the object
+            truth = (render_values(with_obj, c, values)[0][..., 0] > 0.5).numpy()
+            assert mask_scores(after.numpy(), truth).precision >= mask_scores(before.numpy(), truth).precision
+            owner = refined.views[k].owner
+            assert owner is not None
+            for entry in refined.views[k].regions:
+                assert entry["pixels"] == int((owner == entry["object"]).sum()) > 0

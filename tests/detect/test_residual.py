@@ -7,6 +7,7 @@ import torch
 from scar3d_core.detect import DetectConfig, detect_changes
 from scar3d_core.detect.encoders import LocalStatsEncoder
 from scar3d_core.detect.reference import BaselinePhotos
+from scar3d_core.detect.refine import RefineConfig
 from scar3d_core.detect.residual import (
     ResidualVoteConfig,
     changed_gaussians,
@@ -83,7 +84,9 @@ def test_a_removed_object_is_voted_by_its_residual_and_masked_in_every_view() ->
     still, seen = residual_shares(scene, cams, _residuals(scene, cams, unchanged), config)
     assert not changed_gaussians(residual_scores(still, expected, config), seen, config).any()
     photos = BaselinePhotos.from_pairs(list(zip(cams, unchanged, strict=True)))
-    on = replace(DetectConfig(), residual=config)
+    # The pixel refinement (a default) would also cut the wall pixels `pixel_gate` keeps out (below):
+    # the gate is tested on its own.
+    on = replace(DetectConfig(), residual=config, refine=RefineConfig(enabled=False))
     none = detect_changes(scene, list(zip(cams, unchanged, strict=True)), on, baseline_photos=photos)
     assert not none.objects and all(not bool(v.change.any()) for v in none.views)
     # With the removal, the joined masks reach the 3D stages and cover the cube in every view, and
