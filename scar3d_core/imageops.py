@@ -22,3 +22,12 @@ def gaussian_blur(x: Tensor, sigma: float) -> Tensor:
     y = F.conv2d(y, k.view(1, 1, 1, -1).expand(c, 1, 1, -1), groups=c)
     y = F.pad(y, (0, 0, radius, radius), mode="replicate")
     return F.conv2d(y, k.view(1, 1, -1, 1).expand(c, 1, -1, 1), groups=c)[0]
+
+
+def box_mean(values: Tensor, radius: int) -> Tensor:
+    """[H, W] averaged over a (2 radius + 1) square around each pixel; at the borders over the part
+    of the square inside the image. radius <= 0 returns `values`."""
+    if radius <= 0:
+        return values
+    k = 2 * radius + 1
+    return F.avg_pool2d(values[None, None], k, stride=1, padding=radius, count_include_pad=False)[0, 0]

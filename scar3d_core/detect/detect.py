@@ -741,6 +741,7 @@ def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list
     """Cut every view's masks down to the pixels where its photo ([H, W, 3]) and render differ
     (`refine.differing_pixels`); owners, per-view region counts and the objects' views follow. An
     object left with no pixel in any view is dropped."""
+    views_of: dict[int, list[str]] = {obj.id: [] for obj in objects}
     for view, photo in zip(results, photos, strict=True):
         keep = differing_pixels(photo, view.render, cfg, outside=~view.change)
         view.addition = view.addition & keep
@@ -748,16 +749,18 @@ def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list
         if view.owner is None:
             continue
         view.owner = torch.where(view.change, view.owner, -1)
+        ids, counts = torch.unique(view.owner[view.owner >= 0], return_counts=True)
+        pixels = dict(zip(ids.tolist(), counts.tolist(), strict=True))
         kept: dict[int, dict[str, object]] = {}
         for entry in view.regions:  # one entry per object (the hull may list an object twice)
             oid = int(entry["object"])  # type: ignore[call-overload]
-            px = int((view.owner == oid).sum())
-            if px and oid not in kept:
-                kept[oid] = {**entry, "pixels": px}
+            if oid in pixels and oid not in kept:
+                kept[oid] = {**entry, "pixels": pixels[oid]}
         view.regions = list(kept.values())
+        for oid in pixels:
+            views_of.setdefault(oid, []).append(view.name)
     for obj in objects:
-        obj.views = [v.name for v in results
-                     if v.owner is not None and bool((v.owner == obj.id).any())]  # fmt: skip
+        obj.views = views_of[obj.id]
     return [obj for obj in objects if obj.views]
 
 

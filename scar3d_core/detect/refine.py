@@ -20,8 +20,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
+
+from scar3d_core.imageops import box_mean
 
 
 @dataclass(frozen=True)
@@ -51,14 +52,6 @@ def chromaticity(image: Tensor, floor: float) -> Tensor:
     return image / (image.sum(-1, keepdim=True) + floor)
 
 
-def _box(values: Tensor, radius: int) -> Tensor:
-    """[H, W] averaged over a (2 radius + 1) square (borders: the pixels inside the image)."""
-    if radius <= 0:
-        return values
-    k = 2 * radius + 1
-    return F.avg_pool2d(values[None, None], k, stride=1, padding=radius, count_include_pad=False)[0, 0]
-
-
 def channel_gain(photo: Tensor, render: Tensor, outside: Tensor, cfg: RefineConfig) -> Tensor:
     """[3] per-channel mean(photo) / mean(render) over the pixels `outside` ([H, W] bool); ones
     when `match_gain` is off or too few pixels are outside."""
@@ -78,7 +71,7 @@ def differing_pixels(
         render = (render * channel_gain(photo, render, outside, cfg)).clamp(0, 1)
     chroma = (chromaticity(photo, cfg.chroma_floor) - chromaticity(render, cfg.chroma_floor)).abs().sum(-1)
     error = (photo - render).abs().mean(-1)
-    return (_box(chroma, cfg.blur) > cfg.chroma) | (_box(error, cfg.blur) > cfg.error)
+    return (box_mean(chroma, cfg.blur) > cfg.chroma) | (box_mean(error, cfg.blur) > cfg.error)
 
 
 def differing_pixels_reference(

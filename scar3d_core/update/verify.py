@@ -24,11 +24,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 from scar3d_core.detect.components import dilate, erode, label, ring
 from scar3d_core.detect.regions import cluster
+from scar3d_core.imageops import box_mean
 from scar3d_core.render import rasterize, render_values, trace
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.camera import Camera
@@ -110,11 +110,7 @@ def evidence_mask(render: Tensor, photo: Tensor, change: Tensor, cfg: VerifyConf
 
 def _error(render: Tensor, photo: Tensor, cfg: VerifyConfig) -> Tensor:
     """[H, W] mean absolute colour error of a render against the photo ([H, W, 3]), box-blurred."""
-    err = (render.double() - photo.double()).abs().mean(-1)
-    if cfg.blur > 0:
-        k = 2 * cfg.blur + 1
-        err = F.avg_pool2d(err[None, None], k, stride=1, padding=cfg.blur, count_include_pad=False)[0, 0]
-    return err
+    return box_mean((render.double() - photo.double()).abs().mean(-1), cfg.blur)
 
 
 def verify(
