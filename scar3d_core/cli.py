@@ -625,12 +625,20 @@ def eval_suite(
             "--update-iterations overrides its iterations."
         ),
     ] = None,
+    lpips_model: Annotated[
+        Path | None,
+        typer.Option(
+            help="ONNX file of an LPIPS network to score the --update rows with (two float32 inputs "
+            "[1, 3, H, W] in [-1, 1], one output: the distance); without it LPIPS is not computed."
+        ),
+    ] = None,
 ) -> None:
     """Run registration and detection on a synthetic suite and score every method row."""
     from dataclasses import replace
 
     from scar3d_core.configio import load_config
     from scar3d_core.detect import DetectConfig
+    from scar3d_core.eval.lpips import LpipsOnnx
     from scar3d_core.eval.suite import evaluate_builds, markdown, write_results
     from scar3d_core.eval.update_eval import UpdateEvalConfig
     from scar3d_core.update import UpdateConfig
@@ -638,12 +646,16 @@ def eval_suite(
     upd = None
     try:
         if update:
-            base = UpdateEvalConfig()
+            base = UpdateEvalConfig(lpips_model=None if lpips_model is None else str(lpips_model))
             ours = load_config(UpdateConfig, update_config)
             upd = replace(base, update=replace(ours, iterations=update_iterations),
                           finetune=replace(base.finetune, iterations=update_iterations))  # fmt: skip
+            if lpips_model is not None:
+                LpipsOnnx(lpips_model)  # a wrong file fails here, before the baselines are built
         elif update_config is not None:
             raise ValueError("--update-config needs --update")
+        elif lpips_model is not None:
+            raise ValueError("--lpips-model needs --update (LPIPS scores the scene update)")
         det = load_config(DetectConfig, config)
         names = scenarios.split(",") if scenarios else None
         picked = tuple(r.strip() for r in rows.split(",") if r.strip())

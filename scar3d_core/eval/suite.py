@@ -139,7 +139,7 @@ def evaluate_suite(
             mapped = cameras_into_bundle_frame(bundle, scene.cameras)
             entry["update"] = evaluate_update(bundle, scene, mapped, full, [p for _, p in views], update, say)
             s = entry["update"]["scores"]
-            say(f"{name} update: " + ", ".join(f"{r} {v['psnr']:.2f} dB" for r, v in s.items()))
+            say(f"{name} update: " + ", ".join(f"{r} {_update_figures(v)}" for r, v in s.items()))
         out["scenarios"][name] = entry
     scored = {n: e for n, e in out["scenarios"].items() if not _is_control(e, list(rows))}
     out["means"] = {row: _mean([e[row] for e in scored.values()]) for row in rows}
@@ -481,22 +481,38 @@ def _pm(figure: dict[str, Any], digits: int = 3) -> str:
     return f"{figure['mean']:.{digits}f} +- {figure['sd']:.{digits}f}"
 
 
+def _update_figures(scores: dict[str, float]) -> str:
+    """'PSNR dB' of one update row's scores, and its LPIPS where it was computed."""
+    text = f"{scores['psnr']:.2f} dB"
+    if "lpips" in scores:
+        text += f" LPIPS {scores['lpips']:.3f}"
+    return text
+
+
 def _update_table(means: dict[str, dict[str, float]]) -> list[str]:
-    """One scene-update table: a row per update row that ran."""
-    lines = [
-        "| row | PSNR | SSIM | crop PSNR | unchanged-pixel PSNR | s / batch | paper PSNR / SSIM |",
-        "|---|---|---|---|---|---|---|",
-    ]
+    """One scene-update table: a row per update row that ran; an LPIPS column where it was computed."""
+    with_lpips = any("lpips" in means[row] for row in UPDATE_ROWS if row in means)
+    heads = ["PSNR", "SSIM", *(["LPIPS"] if with_lpips else []), "crop PSNR", "unchanged-pixel PSNR",
+             "s / batch", "paper PSNR / SSIM"]  # fmt: skip
+    lines = ["| row | " + " | ".join(heads) + " |", "|---|" + "---|" * len(heads)]
     nan = float("nan")
     for row, label in UPDATE_ROWS.items():
         if row in means:
             m = means[row]
             crop, unchanged = m.get("crop_psnr", nan), m.get("unchanged_psnr", nan)
+            lpips = f" {m.get('lpips', nan):.3f} |" if with_lpips else ""
             lines.append(
-                f"| {label} | {m['psnr']:.2f} | {m['ssim']:.3f} | {crop:.2f} | {unchanged:.2f} | "
+                f"| {label} | {m['psnr']:.2f} | {m['ssim']:.3f} |{lpips} {crop:.2f} | {unchanged:.2f} | "
                 f"{m['seconds']:.0f} | {UPDATE_PAPER.get(row, '-')} |"
             )
     return lines
+
+
+def _lpips_notes(result: dict[str, Any]) -> str:
+    """What the scenarios' updates say about LPIPS: the ONNX file used, or why it was not computed."""
+    updates = [e["update"] for e in result["scenarios"].values() if "update" in e]
+    notes = list(dict.fromkeys(u.get("lpips", LPIPS_NOTE) for u in updates)) or [LPIPS_NOTE]
+    return "; ".join(notes)
 
 
 def update_markdown(result: dict[str, Any]) -> list[str]:
@@ -506,7 +522,7 @@ def update_markdown(result: dict[str, Any]) -> list[str]:
     n = sum(1 for e in result["scenarios"].values() if "update" in e)
     lines = [
         f"Scene update, held-out post-change test views (aimed at the changes), mean over {n} scenarios "
-        f"(LPIPS {LPIPS_NOTE}):",
+        f"(LPIPS {_lpips_notes(result)}):",
         "",
         *_update_table(means),
     ]

@@ -6,8 +6,10 @@ test views (aimed at the changes from the post views' range) and, where the scen
 the walk views (halfway between cameras of the pre-change walk: full-scene novel views). Per
 view: PSNR and SSIM of the full image, PSNR of the change-centric crop (the box around the
 ground-truth change, plus a margin) and PSNR of the unchanged pixels (no changed object there,
-and a margin around them). LPIPS needs network weights that cannot be downloaded here; it is not
-computed (`lpips` says why).
+and a margin around them). LPIPS needs a pretrained network whose weights cannot be downloaded
+here: it is computed (full image) only from an ONNX file the user supplies
+(`UpdateEvalConfig.lpips_model`, `eval/lpips.py`); `lpips` in the result names that file, or says
+why there is no LPIPS.
 A second batch -- the test views, which show the post-change scene -- is then run against the
 updated scene: nothing should be found where the update got it right.
 """
@@ -26,6 +28,7 @@ from torch import Tensor
 from scar3d_core.detect.components import dilate
 from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
 from scar3d_core.detect.result import removal_gaussians
+from scar3d_core.eval.lpips import LpipsOnnx
 from scar3d_core.eval.metrics import psnr, ssim
 from scar3d_core.render import rasterize
 from scar3d_core.scene.bundle import Bundle
@@ -37,6 +40,7 @@ from scar3d_core.update.compare import FinetuneConfig, finetune
 from scar3d_core.update.scene_update import UpdateConfig, UpdateView, update_scene
 
 LPIPS_NOTE = "not computed: LPIPS needs pretrained network weights, which are not available offline here"
+LPIPS_FROM = "computed with the ONNX network {path}"  # `lpips` of a result when a file is given
 
 
 @dataclass(frozen=True)
@@ -53,10 +57,18 @@ class UpdateEvalConfig:
     """Pixels this close to a ground-truth change do not count as unchanged."""
     rows: tuple[str, ...] = ("baseline", "ours", "post_on_pre", "mixed")
     """Rows to run."""
+    lpips_model: str | None = None
+    """ONNX file of an LPIPS network (two float32 inputs [1, 3, H, W] in [-1, 1], one output: the
+    distance; `eval/lpips.py`), scored on every held-out view's full image. None: LPIPS is not
+    computed and the result says why."""
 
 
-def _view_scores(image: Tensor, truth: Tensor, change: Tensor, cfg: UpdateEvalConfig) -> dict[str, float]:
+def _view_scores(image: Tensor, truth: Tensor, change: Tensor, cfg: UpdateEvalConfig,
+                 lpips: LpipsOnnx | None = None) -> dict[str, float]:  # fmt: skip
+    """Scores of one view (render and photo [H, W, 3], change mask [H, W] bool); LPIPS with `lpips`."""
     out = {"psnr": psnr(image, truth), "ssim": ssim(image, truth)}
+    if lpips is not None:
+        out["lpips"] = lpips.distance(image, truth)
     if bool(change.any()):
         ys, xs = torch.nonzero(change, as_tuple=True)
         m = cfg.crop_margin
@@ -70,13 +82,18 @@ def _view_scores(image: Tensor, truth: Tensor, change: Tensor, cfg: UpdateEvalCo
 
 
 def score_model(model: GaussianModel, cameras: list[Camera], photos: list[Tensor], changes: list[Tensor],
-                cfg: UpdateEvalConfig) -> dict[str, float]:  # fmt: skip
-    """Mean scores over test views (photos [H, W, 3], ground-truth change masks [H, W] bool)."""
+                cfg: UpdateEvalConfig, lpips: LpipsOnnx | None = None) -> dict[str, float]:  # fmt: skip
+    """Mean scores over test views (photos [H, W, 3], ground-truth change masks [H, W] bool).
+
+    `lpips`: the opened `cfg.lpips_model`, to open it once for several calls; None opens it here
+    when the config names one."""
+    if lpips is None and cfg.lpips_model is not None:
+        lpips = LpipsOnnx(cfg.lpips_model)
     per: dict[str, list[float]] = {}
     for cam, photo, change in zip(cameras, photos, changes, strict=True):
         with torch.no_grad():
             image = rasterize(model, cam, config=cfg.update.raster).color.clamp(0, 1).to(photo.dtype)
-        for k, v in _view_scores(image, photo, change, cfg).items():
+        for k, v in _view_scores(image, photo, change, cfg, lpips).items():
             per.setdefault(k, []).append(v)
     return {k: float(np.mean(v)) for k, v in per.items()}
 
@@ -99,9 +116,15 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
         test_cameras: the scenario's cameras in the bundle's frame, by view name (its test and
             walk views at least).
         detection: the batch's detection (its views in the order of `photos`, the post photos).
+    Returns:
+        {'scores': {row: mean scores on the test views}, 'seconds': {row: s}, 'lpips': the LPIPS
+        file used (`LPIPS_FROM`) or why there is no LPIPS (`LPIPS_NOTE`), 'walk_scores' where the
+        scenario has walk views, the second batch's object counts, 'ours': the update's report}.
     """
     cfg = config or UpdateEvalConfig()
     tell = say or (lambda text: None)
+    # Opened before the rows run, so that a wrong file fails at once.
+    lpips = LpipsOnnx(cfg.lpips_model) if cfg.lpips_model is not None else None
     cams, truth, changes = _held_out(scene, test_cameras, "test")
     walk = _held_out(scene, test_cameras, "walk")
     post_cams = [v.camera for v in detection.views]
@@ -130,10 +153,11 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
             raise ValueError(f"unknown update row {row!r}: use baseline, ours, post_on_pre or mixed")
         seconds[row] = time.perf_counter() - t0
         tell(f"  update {row}: {seconds[row]:.0f} s")
-    scores = {row: score_model(m, cams, truth, changes, cfg) for row, m in models.items()}
-    out: dict[str, Any] = {"scores": scores, "seconds": seconds, "lpips": LPIPS_NOTE, **extra}
+    scores = {row: score_model(m, cams, truth, changes, cfg, lpips) for row, m in models.items()}
+    note = LPIPS_NOTE if cfg.lpips_model is None else LPIPS_FROM.format(path=cfg.lpips_model)
+    out: dict[str, Any] = {"scores": scores, "seconds": seconds, "lpips": note, **extra}
     if walk[0]:
-        out["walk_scores"] = {row: score_model(m, *walk, cfg) for row, m in models.items()}
+        out["walk_scores"] = {row: score_model(m, *walk, cfg, lpips) for row, m in models.items()}
     if "ours" in models:  # a second batch of the post-change scene against the updated one
         second = detect_changes(models["ours"], list(zip(cams, truth, strict=True)), DetectConfig())
         out["second_batch_objects"] = len(second.objects)
