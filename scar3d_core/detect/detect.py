@@ -782,6 +782,7 @@ def _hull_additions(
     grown = [dilate(m, cfg.hull.grow_px) for m in masks]
     for k, (view, (labels, count), depth) in enumerate(zip(results, components, depths, strict=True)):
         others = [(r.camera, m) for j, (r, m) in enumerate(zip(results, grown, strict=True)) if j != k]
+        other_depths = [d for j, d in enumerate(depths) if j != k]
         if not others:
             break
         owner = view.owner if view.owner is not None else torch.full_like(labels, -1)
@@ -800,7 +801,7 @@ def _hull_additions(
             if not bool(pick.any()):
                 continue
             points = centre + surface * (unit_rays[pick] - centre)  # on the surface's depth
-            best, score, seen = hull_search(view.camera, points, others, cfg.hull)
+            best, score, seen = hull_search(view.camera, points, others, cfg.hull, other_depths)
             z = view.camera.project(best)[1]
             if (float(score.median()) >= cfg.hull_support and float(seen.median()) >= cfg.hull_min_seen
                     and float(z.median()) < surface * (1 - cfg.depth_step)):  # fmt: skip

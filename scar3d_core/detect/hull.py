@@ -32,14 +32,27 @@ class HullConfig:
     additions): each view's mask may hold a different part of the object, and a candidate point
     on the rim of one falls just outside another (standard suite, one build: F1 0.382 with 0,
     0.404 with 2; the control batches stay empty; docs/detection.md)."""
+    occlusion: bool = True
+    """Where the other views' baseline depths are given, a candidate point behind a view's
+    baseline surface (deeper than its depth there by more than `occlusion_margin` of it) is hidden
+    in that view: it counts neither as seen nor as a miss. Without it, a view in which furniture
+    stands in front of the added object counts as one that should have masked it: room2_translate1's
+    moved box, masked in 3 of the 4 views that see it, scored 0.4 (the other 4 views have its place
+    in frame, behind the shelf) and was dropped. Nineteenth session, one build, same registrations:
+    standard suite F1 0.500 -> 0.528, IoU 0.418 -> 0.446, room2_translate1 0.469 -> 0.805; the
+    control batches stay empty (docs/detection.md)."""
+    occlusion_margin: float = 0.05
+    """... as a fraction of the view's baseline depth at the point's pixel."""
 
 
-def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tensor]],
-                config: HullConfig) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tensor]], config: HullConfig,
+                depths: list[Tensor] | None = None) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
     """For rays from `camera` through points [P, 3] (at the reference depth), the most consistent depth.
 
     Args:
         others: (camera, mask [H, W] bool) of the other views.
+        depths: per other view its baseline depth [H, W] (0: no surface), read with
+            `config.occlusion`: a point behind that surface is hidden there.
     Returns:
         best [P, 3] points (the middle of the best-scoring candidates), score [P] (share of the
         other views that see the best point and have it inside their mask) and seen [P] (how many
@@ -50,10 +63,14 @@ def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tenso
     candidates = centre + (points - centre)[:, None, :] * scales[None, :, None]  # [P, D, 3]
     hits = torch.zeros(candidates.shape[:2], dtype=points.dtype)
     seen = torch.zeros_like(hits)
-    for cam, mask in others:
+    for k, (cam, mask) in enumerate(others):
         uv, z = cam.project(candidates.reshape(-1, 3))
         u, v = uv[:, 0].floor().long(), uv[:, 1].floor().long()
         inside = (z > 0) & (u >= 0) & (u < cam.width) & (v >= 0) & (v < cam.height)
+        if config.occlusion and depths is not None:
+            surface = torch.zeros_like(z)
+            surface[inside] = depths[k][v[inside], u[inside]].to(z.dtype)
+            inside &= (surface <= 0) | (z <= surface * (1 + config.occlusion_margin))
         inside_mask = torch.zeros_like(inside)
         inside_mask[inside] = mask[v[inside], u[inside]]
         hits += inside_mask.reshape(hits.shape).to(hits.dtype)

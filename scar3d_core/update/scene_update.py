@@ -266,12 +266,15 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tu
     and [S] bool: which were seeded on removal pixels (they fill what a removed object hid)."""
     means, colors, scales, fills = [], [], [], []
     s = cfg.seed_stride
+    depths, alphas = [], []  # the baseline's, per view (the hull search reads the other views')
     for view in views:
-        cam = view.camera
         with torch.no_grad():
-            ren = rasterize(base, cam, config=cfg.raster)
-        depth = surface_depth(ren).double()
-        opaque = ren.alpha >= cfg.opaque_alpha
+            ren = rasterize(base, view.camera, config=cfg.raster)
+        depths.append(surface_depth(ren).double())
+        alphas.append(ren.alpha)
+    for k, (view, depth, alpha) in enumerate(zip(views, depths, alphas, strict=True)):
+        cam = view.camera
+        opaque = alpha >= cfg.opaque_alpha
         labels, count = label(view.change)
         seed_depth = torch.zeros_like(depth)
         for c in range(1, count + 1):
@@ -287,9 +290,10 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tu
         points = backproject(cam, seed_depth)[pick]
         additions = view.addition[pick]
         if bool(additions.any()):
-            others = [(v.camera, v.addition) for v in views if v is not view]
+            others = [(v.camera, v.addition) for j, v in enumerate(views) if j != k]
             if others:
-                points[additions] = hull_search(cam, points[additions], others, cfg.hull)[0]
+                other_depths = [d for j, d in enumerate(depths) if j != k]
+                points[additions] = hull_search(cam, points[additions], others, cfg.hull, other_depths)[0]
             seed_depth[pick] = cam.project(points)[1]
         means.append(points)
         fills.append(~additions)

@@ -115,3 +115,27 @@ def test_grown_masks_hold_the_rim_of_an_object_that_another_view_masked_less_of(
     _, score, _ = hull_search(cams[0], points, list(zip(cams[1:], grown, strict=True)), config)
     assert float(score.mean()) > float(bare.mean()) + 0.1, (float(score.mean()), float(bare.mean()))
     assert float(score.median()) > 0.9
+
+
+def test_a_view_whose_baseline_hides_the_object_is_no_miss_with_occlusion() -> None:
+    """The last view's mask is empty. With an occluder in front of the object there (its baseline
+    depth nearer than the object), `HullConfig.occlusion` counts that view as not seeing the point,
+    so the other two views make it consistent; with the wall behind the object there instead, the
+    empty mask is a miss with occlusion too."""
+    from scar3d_core.detect.hull import HullConfig, hull_search
+
+    room, _, cams, masks = _object_masks()
+    with torch.no_grad():
+        background = [rasterize(room, c).depth.double() for c in cams]
+    pick = masks[0]
+    points = backproject(cams[0], background[0])[pick]
+    others = list(zip(cams[1:], [*masks[1:3], torch.zeros_like(masks[3])], strict=True))
+    wall = background[1:]
+    occluder = [*wall[:2], torch.full_like(wall[2], 0.2)]  # a surface 0.2 in front of the last camera
+    config = HullConfig(occlusion=True)
+    _, plain, plain_seen = hull_search(cams[0], points, others, HullConfig(occlusion=False), occluder)
+    _, hidden, hidden_seen = hull_search(cams[0], points, others, config, occluder)
+    _, missed, missed_seen = hull_search(cams[0], points, others, config, wall)
+    assert float(plain.median()) < 0.7 and float(plain_seen.median()) == 3
+    assert float(hidden.median()) > 0.9 and float(hidden_seen.median()) == 2
+    assert float(missed.median()) < 0.7 and float(missed_seen.median()) == 3
