@@ -98,13 +98,14 @@ class OnnxModelError(Scar3dError):
     """An ONNX model file is missing, unreadable, or not the EfficientSAM model expected."""
 
 
-def _import_onnxruntime() -> ModuleType:
-    """The onnxruntime module, imported on first use so that scar3d installs without it."""
+def import_onnxruntime(what: str = "the EfficientSAM ONNX models") -> ModuleType:
+    """The onnxruntime module, imported on first use so that scar3d installs without it (`what`
+    needs it: named in the error when it is missing)."""
     try:
         return importlib.import_module("onnxruntime")
     except ImportError as exc:
         raise BackendUnavailableError(
-            "the EfficientSAM ONNX models need onnxruntime, which is not installed: "
+            f"{what} need onnxruntime, which is not installed: "
             "pip install onnxruntime (or onnxruntime-gpu for CUDA)"
         ) from exc
 
@@ -199,7 +200,7 @@ class EfficientSamOnnxEncoder:
             OnnxModelError: the file is missing, not ONNX, or has another signature.
             BackendUnavailableError: onnxruntime is not installed.
         """
-        ort = _import_onnxruntime()
+        ort = import_onnxruntime()
         self.path = Path(encoder_path)
         self._session = _open_session(ort, self.path, "encoder", ENCODER_SIGNATURE, providers)
         inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
@@ -428,7 +429,7 @@ class EfficientSamOnnxSegmenter:
         self.encoder = EfficientSamOnnxEncoder(
             encoder_path, providers, preprocess_in_model=preprocess_in_model
         )
-        ort = _import_onnxruntime()
+        ort = import_onnxruntime()
         self.path = Path(decoder_path)
         self._session = _open_session(ort, self.path, "decoder", DECODER_SIGNATURE, providers)
         self._signature = _read_decoder_signature(self._session, self.path)

@@ -17,11 +17,9 @@ aspect not kept); dynamic dims take the images as they are.
 
 from __future__ import annotations
 
-import importlib
 import logging
 import math
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -29,7 +27,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from scar3d_core.errors import BackendUnavailableError, Scar3dError
+from scar3d_core.detect.sam_onnx import import_onnxruntime
+from scar3d_core.errors import Scar3dError
 
 log = logging.getLogger(__name__)
 
@@ -56,16 +55,6 @@ class LpipsModelError(Scar3dError, ValueError):
     """An LPIPS ONNX file is missing, unreadable, or does not have the signature expected."""
 
 
-def _import_onnxruntime() -> ModuleType:
-    """The onnxruntime module, imported on first use so that scar3d installs without it."""
-    try:
-        return importlib.import_module("onnxruntime")
-    except ImportError as exc:
-        raise BackendUnavailableError(
-            "the LPIPS ONNX model needs onnxruntime, which is not installed: pip install onnxruntime"
-        ) from exc
-
-
 def _describe(arg: Any) -> str:
     """'name [d0, d1, ...] type' of an onnxruntime NodeArg, for error messages."""
     dims = ", ".join("?" if d is None else str(d) for d in (arg.shape or []))
@@ -89,7 +78,7 @@ class LpipsOnnx:
             LpipsModelError: the file is missing, not ONNX, or has another signature.
             BackendUnavailableError: onnxruntime is not installed.
         """
-        ort = _import_onnxruntime()
+        ort = import_onnxruntime("LPIPS ONNX models")
         self.path = Path(path)
         if not self.path.is_file():
             raise LpipsModelError(
