@@ -38,9 +38,9 @@ class HullConfig:
     in that view: it counts neither as seen nor as a miss. Without it, a view in which furniture
     stands in front of the added object counts as one that should have masked it: room2_translate1's
     moved box, masked in 3 of the 4 views that see it, was dropped (the other 4 views have its
-    place in frame, hidden behind nearer surfaces, and each counted as a miss). Nineteenth session, one build, same registrations:
-    standard suite F1 0.500 -> 0.528, IoU 0.418 -> 0.446, room2_translate1 0.469 -> 0.805; the
-    control batches stay empty (docs/detection.md)."""
+    place in frame, hidden behind nearer surfaces, and each counted as a miss). Nineteenth
+    session, one build, same registrations: standard suite F1 0.500 -> 0.528, IoU 0.418 -> 0.446,
+    room2_translate1 0.469 -> 0.805; the control batches stay empty (docs/detection.md)."""
     occlusion_margin: float = 0.05
     """... as a fraction of the view's baseline depth at the point's pixel."""
 
