@@ -66,3 +66,78 @@ def grid(like: Tensor, stride: int) -> Tensor:
     out = torch.zeros(like.shape, dtype=torch.bool)
     out[stride // 2 :: stride, stride // 2 :: stride] = True
     return out
+
+
+def convex_hull(points: np.ndarray) -> np.ndarray:
+    """Vertices [V, 2] of the convex hull of points [P, 2] (x, y), counter-clockwise in x-right,
+    y-up terms (Andrew's monotone chain); fewer than 3 distinct points come back as they are."""
+    pts = np.unique(points.astype(np.float64), axis=0)  # sorted by x, then y
+    if len(pts) < 3:
+        return pts
+
+    def half(seq: np.ndarray) -> list[np.ndarray]:
+        out: list[np.ndarray] = []
+        for p in seq:
+            while len(out) >= 2 and _cross(out[-2], out[-1], p) <= 0:
+                out.pop()
+            out.append(p)
+        return out
+
+    lower, upper = half(pts), half(pts[::-1])
+    return np.array(lower[:-1] + upper[:-1])
+
+
+def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    return _area2((float(o[0]), float(o[1])), (float(a[0]), float(a[1])), (float(b[0]), float(b[1])))
+
+
+def in_convex_hull(mask: Tensor, candidates: Tensor) -> Tensor:
+    """[H, W] bool: the `candidates` pixels ([H, W] bool) whose centres lie inside (or on) the
+    convex hull of the pixel centres of `mask` ([H, W] bool). A mask of fewer than 3 pixels, or of
+    pixels on one line, has no inside: the result is the candidates that are mask pixels."""
+    out = candidates & mask
+    ys, xs = np.nonzero(mask.numpy())
+    hull = convex_hull(np.stack([xs, ys], 1))
+    if len(hull) < 3:
+        return out
+    cy, cx = np.nonzero((candidates & ~mask).numpy())
+    if len(cy) == 0:
+        return out
+    a, b = hull, np.roll(hull, -1, axis=0)  # edges a -> b, counter-clockwise
+    cross = (b[None, :, 0] - a[None, :, 0]) * (cy[:, None] - a[None, :, 1]) - (
+        b[None, :, 1] - a[None, :, 1]
+    ) * (cx[:, None] - a[None, :, 0])
+    inside = (cross >= -1e-9).all(1)
+    out[torch.from_numpy(cy[inside]), torch.from_numpy(cx[inside])] = True
+    return out
+
+
+def in_convex_hull_reference(mask: Tensor, candidates: Tensor) -> Tensor:
+    """`in_convex_hull` by brute force (the test's reference, for small masks): a candidate is
+    inside when some triangle of three mask pixel centres, not on one line, holds it (Caratheodory)."""
+    h, w = mask.shape
+    pts = [(float(x), float(y)) for y in range(h) for x in range(w) if bool(mask[y, x])]
+    triangles = [
+        (a, b, c)
+        for i, a in enumerate(pts)
+        for j, b in enumerate(pts[i + 1 :], i + 1)
+        for c in pts[j + 1 :]
+        if abs(_area2(a, b, c)) > 1e-12
+    ]
+    out = candidates & mask
+    for y in range(h):
+        for x in range(w):
+            if bool(candidates[y, x]) and not bool(mask[y, x]):
+                q = (float(x), float(y))
+                out[y, x] = any(_in_triangle(q, *t) for t in triangles)
+    return out
+
+
+def _area2(a: tuple[float, float], b: tuple[float, float], c: tuple[float, float]) -> float:
+    return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+
+
+def _in_triangle(q: tuple[float, float], a: tuple[float, float], b: tuple[float, float],
+                 c: tuple[float, float]) -> bool:  # fmt: skip
+    s = [_area2(a, b, q), _area2(b, c, q), _area2(c, a, q)]
+    return all(v >= -1e-9 for v in s) or all(v <= 1e-9 for v in s)

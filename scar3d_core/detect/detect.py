@@ -19,6 +19,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable
@@ -27,7 +28,7 @@ from dataclasses import dataclass, field, replace
 import torch
 from torch import Tensor
 
-from scar3d_core.detect.components import dilate, grid, label, ring
+from scar3d_core.detect.components import dilate, grid, in_convex_hull, label, ring
 from scar3d_core.detect.difference import (
     DifferenceConfig,
     baseline_mask,
@@ -43,6 +44,8 @@ from scar3d_core.detect.interfaces import FeatureEncoder, Segmenter
 from scar3d_core.detect.reference import (
     BaselinePhotos,
     ReferenceConfig,
+    SupportConfig,
+    SupportCounter,
     backproject,
     reference_images,
     surface_depth,
@@ -82,6 +85,9 @@ class DetectConfig:
     """2D signed-distance differencing."""
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     """Baseline photos warped into each post view as extra references (`reference.py`)."""
+    support: SupportConfig = field(default_factory=SupportConfig)
+    """M only where nearby baseline photos saw the surface (`reference.py`; needs the baseline's
+    photos; the full method and 3D-Diff, not the 2D rows)."""
     residual: ResidualVoteConfig = field(default_factory=ResidualVoteConfig)
     """Residual voting: masks from per-Gaussian residuals against the baseline photos' (`residual.py`),
     joined to the 2D difference's."""
@@ -130,6 +136,21 @@ class DetectConfig:
     from nearly the same place: at 25, room0's control batch goes from 5 objects to none and the
     standard suite's F1 from 0.434 to 0.449 on the ninth session's baselines; on the tenth's the
     controls go from 3 objects (room0, room2) to none and F1 from 0.375 to 0.351 (docs/detection.md)."""
+    one_viewpoint_views: int = 0
+    """A change object owning pixels in at least this many views passes the viewpoint rule
+    (`min_view_angle`) even when they all lie within that angle of each other (0: never). The ball
+    of room0_insert1 (twentieth session's build) is masked in 5 of the 8 views, all within 25
+    degrees of each other, while the batch gives two viewpoints of it: dropped."""
+    complete_additions: bool = False
+    """Grow each hull addition's masks over the differing pixels inside the image box of its hull
+    points (`_complete_additions`)."""
+    complete_quantile: float = 0.05
+    """The box spans these quantiles of the hull points (and 1 minus it) per axis ..."""
+    complete_margin: int = 2
+    """... grown by this many pixels in the image."""
+    complete_unowned_views: bool = False
+    """Also complete the views where the addition owns no pixel, from the free pixels of M in its
+    box, where the box centre is not hidden behind the baseline's surface (`hull.occlusion_margin`)."""
     viewpoints_of: str = "batch"
     """Which views tell how many viewpoints the batch gives of a change object, for
     `min_view_angle`: 'batch' (every view of the batch) or 'in-frame' (the views that own its pixels
@@ -296,7 +317,7 @@ def detect_changes(
         segmenter = make_segmenter(cfg.segmenter, cfg.encoder_model, cfg.segmenter_model, cfg.color_region)
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
-    renders, depths, features, ref_features = [], [], [], []
+    renders, depths, surfaces, features, ref_features = [], [], [], [], []
     for k, (cam, photo) in enumerate(views):
         report(f"render and encode {cam.name}", 0.4 * k / max(len(views), 1))
         with torch.no_grad():
@@ -304,6 +325,7 @@ def detect_changes(
         ren = out.color.clamp(0, 1).float()
         renders.append(ren)
         depths.append((surface_depth(out) if cfg.median_depth else out.depth).double())
+        surfaces.append((surface_depth(out).double(), out.alpha))  # the support test's
         features.append((enc.encode(ren), enc.encode(photo.float())))
         refs = reference_images(model, cam, surface_depth(out), out.alpha, baseline_photos, cfg.reference,
                                 cfg.raster)  # fmt: skip
@@ -356,6 +378,13 @@ def detect_changes(
         extra = _residual_masks(model, views, features, baseline_photos, enc, cfg)
         masks = [m | e for m, e in zip(masks, extra, strict=True)]
         seconds["residual"] = time.perf_counter() - t0
+    if cfg.support.enabled and change_masks is None and baseline_photos is not None and voted:
+        report("support", 0.48)
+        t0 = time.perf_counter()
+        counter = SupportCounter(model, baseline_photos, cfg.reference, cfg.support, cfg.raster)
+        masks = [m & counter.supported(cam, dep, a)
+                 for (cam, _), m, (dep, a) in zip(views, masks, surfaces, strict=True)]  # fmt: skip
+        seconds["support"] = time.perf_counter() - t0
     results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren, depth=dep)
                for (cam, _), m, a, b, ren, dep
                in zip(views, masks, m1s, m2s, renders, depths, strict=True)]  # fmt: skip
@@ -402,7 +431,14 @@ def detect_changes(
         _direction_by_votes(components, masks, photos, renders, depths, novelties, shares, regions, cfg)
     objects = _masks(results, masks, components, shares, regions, cfg)
     if cfg.stage == "full" and cfg.hull_additions:
-        objects += _hull_additions(results, masks, components, depths, photos, novelties, objects, cfg)
+        hull_points: dict[int, Tensor] = {}
+        added = _hull_additions(
+            results, masks, components, depths, photos, novelties, objects, cfg, hull_points
+        )
+        if cfg.complete_additions:
+            new = [o for o in added if o.label == ADDITION]
+            _complete_additions(results, photos, new, hull_points, cfg, masks, depths)
+        objects += added
     if cfg.refine.enabled:
         objects = _refine_masks(results, photos, objects, cfg.refine)
     seconds["masks"] = time.perf_counter() - t0
@@ -679,11 +715,23 @@ def _too_few_views(centre: Tensor, names: list[str], cameras: dict[str, Camera],
     views = [cameras[n] for n in names]
     if len(views) < min(cfg.min_views, len(cameras)):
         return True
+    if 0 < cfg.one_viewpoint_views <= len(views):
+        return False
     looking = list(cameras.values())
     if cfg.viewpoints_of == "in-frame":  # the views that see the place and those that have it in frame
         looking = views + [c for n, c in cameras.items() if n not in names and _in_frame(c, centre)]
     need = min(cfg.min_views, viewpoints(centre, looking, cfg.min_view_angle))
     return viewpoints(centre, views, cfg.min_view_angle) < need
+
+
+def _in_front(camera: Camera, point: Tensor, depth: Tensor, margin: float) -> bool:
+    """Whether a point [3] is in `camera`'s frame and not behind its baseline depth [H, W] there
+    (deeper by more than `margin` of it; no surface there counts as in front)."""
+    if not _in_frame(camera, point):
+        return False
+    uv, z = camera.project(point.reshape(1, 3).to(torch.float64))
+    surface = float(depth[int(uv[0, 1]), int(uv[0, 0])])
+    return surface <= 0 or float(z[0]) <= surface * (1 + margin)
 
 
 def _in_frame(camera: Camera, point: Tensor) -> bool:
@@ -744,11 +792,14 @@ def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list
     views_of: dict[int, list[str]] = {obj.id: [] for obj in objects}
     for view, photo in zip(results, photos, strict=True):
         keep = differing_pixels(photo, view.render, cfg, outside=~view.change)
+        before = (view.addition, view.removal, view.owner)
         view.addition = view.addition & keep
         view.removal = view.removal & keep
         if view.owner is None:
             continue
         view.owner = torch.where(view.change, view.owner, -1)
+        if cfg.hull_fill:
+            _fill_hulls(view, *before)
         ids, counts = torch.unique(view.owner[view.owner >= 0], return_counts=True)
         pixels = dict(zip(ids.tolist(), counts.tolist(), strict=True))
         kept: dict[int, dict[str, object]] = {}
@@ -764,6 +815,18 @@ def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list
     return [obj for obj in objects if obj.views]
 
 
+def _fill_hulls(view: ViewResult, addition: Tensor, removal: Tensor, owner: Tensor | None) -> None:
+    """Give each object back the pixels it held before the refinement (`addition`, `removal`,
+    `owner`: the view's masks then, [H, W]) that lie in the convex hull of what it kept."""
+    assert view.owner is not None and owner is not None
+    for oid in torch.unique(view.owner[view.owner >= 0]).tolist():
+        kept = view.owner == oid
+        back = in_convex_hull(kept, owner == oid) & ~kept
+        view.addition = view.addition | (back & addition)
+        view.removal = view.removal | (back & removal)
+        view.owner = torch.where(back, oid, view.owner)
+
+
 def _hull_additions(
     results: list[ViewResult],
     masks: list[Tensor],
@@ -773,10 +836,11 @@ def _hull_additions(
     novelties: list[tuple[Tensor, Tensor]] | None,
     objects: list[ChangeObject],
     cfg: DetectConfig,
+    points_of: dict[int, Tensor] | None = None,
 ) -> list[ChangeObject]:
     """Additions found by multi-view consistency among the components of M no region took (photos:
     per view [H, W, 3], novelties: per view (photo, render) novelty maps [H, W] or None; the voted
-    direction cues read them)."""
+    direction cues read them). `points_of` receives each found object's hull points [P, 3]."""
     accepted: list[tuple[int, Tensor, Tensor, bool]] = []  # (view, component mask, hull points, removal?)
     s = cfg.hull_stride
     grown = [dilate(m, cfg.hull.grow_px) for m in masks]
@@ -851,5 +915,59 @@ def _hull_additions(
             view.owner = torch.where(px, next_id, view.owner)
             view.regions.append({"object": next_id, "label": kind, "pixels": int(px.sum())})
         found.append(obj)
+        if points_of is not None:
+            points_of[obj.id] = member
         next_id += 1
     return found
+
+
+def _complete_additions(results: list[ViewResult], photos: list[Tensor], objects: list[ChangeObject],
+                        points_of: dict[int, Tensor], cfg: DetectConfig, masks: list[Tensor] | None = None,
+                        depths: list[Tensor] | None = None) -> None:  # fmt: skip
+    """Grow each addition's mask in the views where it owns pixels over the pixels where the photo
+    ([H, W, 3]) differs from the render (`refine.differing_pixels`) inside the image box of its
+    hull points ([P, 3] in `points_of`, between the `complete_quantile` quantiles, grown by
+    `complete_margin` px): the connected parts of that set that touch its mask. A view's mask
+    holds the part of a new object that differs most (the lit side of a ball); the hull points of
+    all views bound the rest. With `complete_unowned_views`, `masks` (M, per view [H, W] bool) and
+    `depths` (the baseline's, per view [H, W]), a view where the object owns nothing but its box
+    centre is in front of the baseline's surface starts from the free pixels of M in the box."""
+    q = cfg.complete_quantile
+    for k, (view, photo) in enumerate(zip(results, photos, strict=True)):
+        if view.owner is None:
+            continue
+        differs = differing_pixels(photo, view.render, cfg.refine, outside=~view.change)
+        for obj in objects:
+            own = view.owner == obj.id
+            unowned = not bool(own.any())
+            if unowned and not (cfg.complete_unowned_views and masks is not None and depths is not None):
+                continue
+            pts = points_of[obj.id].double()
+            lo, hi = torch.quantile(pts, q, dim=0), torch.quantile(pts, 1 - q, dim=0)
+            corners = torch.stack([torch.where(torch.tensor(bits, dtype=torch.bool), hi, lo)
+                                   for bits in itertools.product((False, True), repeat=3)])  # fmt: skip
+            uv, z = view.camera.project(corners)
+            if not bool((z > 0).all()):
+                continue
+            m = cfg.complete_margin
+            u0, v0 = (uv.min(0).values - m).floor().long().tolist()
+            u1, v1 = (uv.max(0).values + m).ceil().long().tolist()
+            box = torch.zeros_like(own)
+            box[max(v0, 0) : max(v1 + 1, 0), max(u0, 0) : max(u1 + 1, 0)] = True
+            if unowned:
+                assert masks is not None and depths is not None
+                if not _in_front(view.camera, (lo + hi) / 2, depths[k], cfg.hull.occlusion_margin):
+                    continue
+                own = masks[k] & box & ~view.removal & (view.owner < 0)
+                if not bool(own.any()):
+                    continue
+                view.regions.append({"object": obj.id, "label": ADDITION, "pixels": int(own.sum())})
+                obj.views.append(view.name)
+                view.addition = view.addition | own
+                view.owner = torch.where(own, obj.id, view.owner)
+            candidate = (box & differs & ~view.removal & (view.owner < 0)) | own
+            labels, _ = label(candidate)
+            touching = torch.unique(labels[own])
+            grown = torch.isin(labels, touching[touching > 0]) & ~own
+            view.addition = view.addition | grown
+            view.owner = torch.where(grown, obj.id, view.owner)

@@ -18,12 +18,13 @@ a pixel is unchanged when any reference explains it.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from scar3d_core.detect.components import dilate
 from scar3d_core.render import RenderOutput, rasterize
 from scar3d_core.render.config import RasterConfig
 from scar3d_core.scene.bundle import Bundle
@@ -172,3 +173,86 @@ def reference_images(model: GaussianModel, post: Camera, depth: Tensor, alpha: T
             ren = rasterize(model, cam, config=raster)
         out.append(warp(points, valid, cam, photo, surface_depth(ren).double(), ren.alpha, config))
     return out
+
+
+@dataclass(frozen=True)
+class SupportConfig:
+    """Change masks only where the baseline's photos saw the surface (`support_counts`).
+
+    A CPU-trained 3DGS is soft and often wrong where its photos barely saw the scene (under a
+    table, the floor at a camera's feet): a post photo differs from the render there without
+    any change. Measured on room0_rotate1 (1500-iteration baseline, twentieth session): 95-100% of
+    the false pixels of the 2D masks M lay where fewer than two of the four baseline photos
+    nearest each post view see the surface, against 0-1 pixels of the changed objects.
+    """
+
+    enabled: bool = False
+    """True: M is kept only where supported. Off by default: on room0's mixed4 (twentieth session)
+    it cut 71-83% of the true pixels of M (an inserted ball on the floor: the points behind it, at
+    the post view's baseline depth, stand behind the baseline's surface in all 21 photos that have
+    them in frame, at 0.42-0.86 of their depth: the soft geometry fails the depth test); F1 0.350
+    -> 0.039 (room0_rotate1 0.292 -> 0.265, room0_insert1 0.000 both)."""
+    views: int = 4
+    """Baseline photos looked at per post view (those that see most of its surface, `rank_references`)."""
+    min_views: int = 2
+    """A pixel of M is kept where at least this many of them see its surface: it projects into
+    the photo, in front of the baseline's depth there (`ReferenceConfig.depth_tolerance`), on
+    opaque splats (`ReferenceConfig.min_alpha`)."""
+    grow_px: int = 2
+    """The supported area is grown by this many pixels (a changed object's own outline, whose
+    depth jumps, must not be cut)."""
+
+
+class SupportCounter:
+    """Per post view, how many nearby baseline photos see each pixel's surface. The baseline is
+    rendered once per baseline photo used (kept for the batch)."""
+
+    def __init__(self, model: GaussianModel, baseline: BaselinePhotos, reference: ReferenceConfig,
+                 config: SupportConfig, raster: RasterConfig | None = None) -> None:  # fmt: skip
+        self.model, self.baseline, self.reference, self.config, self.raster = (
+            model, baseline, reference, config, raster,
+        )  # fmt: skip
+        self._renders: dict[int, tuple[Camera, Tensor, Tensor]] = {}
+
+    def _render(self, index: int) -> tuple[Camera, Tensor, Tensor]:
+        """(camera, surface depth [h, w] float64, alpha [h, w]) of the baseline at photo `index`."""
+        if index not in self._renders:
+            cam = self.baseline.cameras[index]
+            with torch.no_grad():
+                out = rasterize(self.model, cam, config=self.raster)
+            self._renders[index] = (cam, surface_depth(out).double(), out.alpha)
+        return self._renders[index]
+
+    def counts(self, post: Camera, depth: Tensor, alpha: Tensor) -> Tensor:
+        """[H, W] int64: the baseline photos (of the `config.views` ranked) that see each pixel's
+        surface; depth, alpha: [H, W] the baseline's surface depth and alpha at `post`."""
+        valid = (alpha >= self.reference.min_alpha) & (depth > 0)
+        points = backproject(post, depth.double())
+        ranking = replace(self.reference, views=self.config.views)
+        count = torch.zeros(depth.shape, dtype=torch.int64)
+        for i in rank_references(post, points, valid, self.baseline.cameras, ranking):
+            cam, seen_depth, seen_alpha = self._render(i)
+            count += seen_by(points, valid, cam, seen_depth, seen_alpha, self.reference).to(torch.int64)
+        return count
+
+    def supported(self, post: Camera, depth: Tensor, alpha: Tensor) -> Tensor:
+        """[H, W] bool: where at least `min_views` photos see the surface, grown by `grow_px`."""
+        ok = self.counts(post, depth, alpha) >= self.config.min_views
+        return dilate(ok, self.config.grow_px)
+
+
+def seen_by(points: Tensor, valid: Tensor, camera: Camera, depth: Tensor, alpha: Tensor,
+            config: ReferenceConfig) -> Tensor:  # fmt: skip
+    """[H, W] bool: the points [H, W, 3] (where `valid`) that `camera` sees: inside its frame, not
+    behind its rendered depth [h, w] (within `depth_tolerance`), where its alpha [h, w] is opaque.
+    The occlusion test of `warp`, without sampling a photo."""
+    hh, ww = points.shape[:2]
+    uv, z = camera.project(points.reshape(-1, 3))
+    u, v = uv[:, 0].reshape(hh, ww), uv[:, 1].reshape(hh, ww)
+    z = z.reshape(hh, ww)
+    inside = (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height) & (z > 0)
+    ui = u.clamp(0, camera.width - 1).floor().to(torch.int64)  # the nearest pixel, as warp's lookup
+    vi = v.clamp(0, camera.height - 1).floor().to(torch.int64)
+    there, opaque = depth[vi, ui].to(z.dtype), alpha[vi, ui]
+    agrees = (z - there).abs() <= config.depth_tolerance * z
+    return valid & inside & agrees & (opaque >= config.min_alpha)

@@ -45,6 +45,10 @@ class RefineConfig:
     view's masks before comparing (a change of light or exposure between baseline and batch)."""
     min_gain_pixels: int = 100
     """With fewer pixels outside the masks than this the render is compared as it is."""
+    hull_fill: bool = False
+    """Give each change object back, per view, the pixels of its unrefined mask inside the convex
+    hull of the pixels it kept: where photo and render agree inside an object (a turned or slightly
+    moved object over its old place, a patch of the object in the background's colour)."""
 
 
 def chromaticity(image: Tensor, floor: float) -> Tensor:

@@ -352,6 +352,11 @@ def test_too_few_views_needs_two_views_and_two_viewpoints_where_the_batch_has_th
     assert _too_few_views(target, ["v0.png", "v1.png"], elsewhere, cfg)
     assert not _too_few_views(target, ["v0.png", "v1.png"], elsewhere, replace(cfg, viewpoints_of="in-frame"))
     assert _too_few_views(target, ["v0.png", "v1.png"], spread, replace(cfg, viewpoints_of="in-frame"))
+    # Seen in many views from one place: through with `one_viewpoint_views` at most that many.
+    many = ["v0.png", "v1.png", "v2.png"]
+    assert _too_few_views(target, many, spread, cfg)
+    assert not _too_few_views(target, many, spread, replace(cfg, one_viewpoint_views=3))
+    assert _too_few_views(target, many, spread, replace(cfg, one_viewpoint_views=4))
 
 
 def test_render_novelty_adds_the_colours_a_removal_took_away() -> None:
@@ -485,3 +490,110 @@ def test_refinement_cuts_the_toy_masks_to_where_photo_and_render_differ() -> Non
             assert owner is not None
             for entry in refined.views[k].regions:
                 assert entry["pixels"] == int((owner == entry["object"]).sum()) > 0
+
+
+def _completion(
+    points_of: str, owned: tuple[bool, bool], cfg: DetectConfig
+) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    """The toy cube added in front of the room, seen by 2 views; each view's M holds the cube's
+    left half, and the cube owns it where `owned`. `_complete_additions` with the cube's splat
+    centres as hull points ('all', or 'quarter': the left quarter as the first view sees them).
+    Per view: (addition mask, owners, the cube's truth) [H, W]."""
+    from scar3d_core.detect.detect import ChangeObject, ViewResult, _complete_additions
+    from scar3d_core.render import render_values
+
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    values = torch.zeros(len(scene), 1)
+    values[len(room) :] = 1.0
+    cams = _views(cam, 2)
+    means = obj.means.detach().double()
+    u = cams[0].project(means)[0][:, 0]
+    points = means if points_of == "all" else means[u < float(u.quantile(0.25))]
+    results, photos, truths, masks, depths = [], [], [], [], []
+    for c, own in zip(cams, owned, strict=True):
+        with torch.no_grad():
+            photo = rasterize(scene, c).color.clamp(0, 1).float()
+            base = rasterize(room, c)  # the baseline: no cube
+        truth = render_values(scene, c, values)[0][..., 0] > 0.5
+        xs = torch.nonzero(truth, as_tuple=True)[1]
+        part = truth & (torch.arange(c.width)[None, :] < int(xs.float().median()))
+        none = torch.zeros_like(part)
+        owner = torch.where(part & own, 7, -1)
+        render = base.color.clamp(0, 1).float()
+        results.append(ViewResult(c.name, c, part & own, none, none, none, render, owner=owner))
+        photos.append(photo)
+        truths.append(truth)
+        masks.append(part)
+        depths.append(base.depth.double())
+    names = [c.name for c, own in zip(cams, owned, strict=True) if own]
+    added = ChangeObject(7, "addition", [0.0] * 3, [0.0] * 3, 0.0, 0, names)
+    _complete_additions(results, photos, [added], {7: points}, cfg, masks, depths)
+    return [(r.addition, r.owner, t) for r, t in zip(results, truths, strict=True)]
+
+
+def test_completion_grows_an_addition_from_its_part_to_the_object() -> None:
+    cfg = DetectConfig(complete_additions=True)
+    for mask, owner, truth in _completion("all", (True, True), cfg):  # points span the cube: all of it
+        scores = mask_scores(mask.numpy(), truth.numpy())
+        # (precision: the cube's soft rim, under half its alpha, differs from the render too)
+        assert scores.recall > 0.95 and scores.precision > 0.75, (scores.recall, scores.precision)
+        assert bool((owner[mask] == 7).all())
+    # Points of the cube's left quarter only: the box, and so the mask, stays near the left half
+    # the mask held (the box spans the cube's depth too).
+    mask, _, truth = _completion("quarter", (True, True), cfg)[0]
+    assert mask_scores(mask.numpy(), truth.numpy()).recall < 0.8
+
+
+def test_completion_of_a_view_where_the_addition_owned_nothing_starts_from_m() -> None:
+    """The second view's M holds the cube's left half, but the cube owns none of it there."""
+    off = _completion("all", (True, False), DetectConfig(complete_additions=True))[1]
+    assert not bool(off[0].any())
+    cfg = DetectConfig(complete_additions=True, complete_unowned_views=True)
+    mask, owner, truth = _completion("all", (True, False), cfg)[1]
+    assert mask_scores(mask.numpy(), truth.numpy()).recall > 0.95 and bool((owner[mask] == 7).all())
+
+
+def test_in_convex_hull_matches_the_brute_force_reference() -> None:
+    from scar3d_core.detect.components import in_convex_hull, in_convex_hull_reference
+
+    g = torch.Generator().manual_seed(3)
+    filled = 0
+    for density in (0.03, 0.08, 0.2):
+        for _ in range(8):
+            mask = torch.rand(9, 11, generator=g) < density
+            candidates = torch.rand(9, 11, generator=g) < 0.7
+            fast = in_convex_hull(mask, candidates)
+            assert torch.equal(fast, in_convex_hull_reference(mask, candidates))
+            filled += int((fast & ~mask).sum())
+    assert filled > 0, "some candidates outside the masks lie in their hulls"
+    line = torch.zeros(5, 5, dtype=torch.bool)
+    line[2, :] = True  # collinear: no inside
+    assert torch.equal(in_convex_hull(line, torch.ones(5, 5, dtype=torch.bool)), line)
+
+
+def test_hull_fill_gives_an_object_back_the_inside_that_photo_and_render_share() -> None:
+    """A turned object over its old place: photo and render differ on a frame around the object's
+    middle only. The refinement keeps the frame; `hull_fill` gives back the middle, and nothing
+    of the mask outside the frame's hull."""
+    from scar3d_core.detect.detect import ChangeObject, ViewResult, _refine_masks
+    from scar3d_core.detect.refine import RefineConfig
+
+    cam = default_camera(40, 30)
+    render = torch.full((30, 40, 3), 0.5)
+    photo = render.clone()
+    photo[8:22, 10:30] = torch.tensor([0.9, 0.1, 0.1])
+    photo[11:19, 13:27] = 0.5  # the middle agrees with the render
+    mask = torch.zeros(30, 40, dtype=torch.bool)
+    mask[6:24, 8:32] = True  # the footprint, spilling 2 px past the object
+    for fill, middle in ((False, False), (True, True)):
+        none = torch.zeros_like(mask)
+        view = ViewResult(
+            "v.png", cam, none, mask.clone(), none, none, render, owner=torch.where(mask, 3, -1)
+        )
+        obj = ChangeObject(3, "removal", [0.0] * 3, [0.0] * 3, 1.0, 10, ["v.png"])
+        _refine_masks([view], [photo], [obj], RefineConfig(blur=0, hull_fill=fill))
+        assert bool(view.removal[8:22, 10:30][:3].all()) and bool(view.removal[20, 12])  # the frame
+        assert bool(view.removal[11:19, 13:27].all()) == middle
+        assert not bool(view.removal[6:8].any()) and not bool(view.removal[:, 8:10].any())  # the spill
+        assert bool((view.owner[view.removal] == 3).all())
