@@ -136,19 +136,21 @@ class DetectConfig:
     from nearly the same place: at 25, room0's control batch goes from 5 objects to none and the
     standard suite's F1 from 0.434 to 0.449 on the ninth session's baselines; on the tenth's the
     controls go from 3 objects (room0, room2) to none and F1 from 0.375 to 0.351 (docs/detection.md)."""
-    one_viewpoint_views: int = 0
+    one_viewpoint_views: int = 4
     """A change object owning pixels in at least this many views passes the viewpoint rule
     (`min_view_angle`) even when they all lie within that angle of each other (0: never). The ball
     of room0_insert1 (twentieth session's build) is masked in 5 of the 8 views, all within 25
-    degrees of each other, while the batch gives two viewpoints of it: dropped."""
-    complete_additions: bool = False
+    degrees of each other, while the batch gives two viewpoints of it: it was dropped. The
+    default since the twentieth session (with the completion below; docs/detection.md)."""
+    complete_additions: bool = True
     """Grow each hull addition's masks over the differing pixels inside the image box of its hull
-    points (`_complete_additions`)."""
+    points (`_complete_additions`): M holds the part of a new object that differs most (the ball's
+    lit side, 24-36% of it in each view of room0_insert1). Default since the twentieth session."""
     complete_quantile: float = 0.05
     """The box spans these quantiles of the hull points (and 1 minus it) per axis ..."""
     complete_margin: int = 2
     """... grown by this many pixels in the image."""
-    complete_unowned_views: bool = False
+    complete_unowned_views: bool = True
     """Also complete the views where the addition owns no pixel, from the free pixels of M in its
     box, where the box centre is not hidden behind the baseline's surface (`hull.occlusion_margin`)."""
     viewpoints_of: str = "batch"

@@ -533,7 +533,7 @@ def _completion(
 
 
 def test_completion_grows_an_addition_from_its_part_to_the_object() -> None:
-    cfg = DetectConfig(complete_additions=True)
+    cfg = DetectConfig()  # complete_additions is on by default
     for mask, owner, truth in _completion("all", (True, True), cfg):  # points span the cube: all of it
         scores = mask_scores(mask.numpy(), truth.numpy())
         # (precision: the cube's soft rim, under half its alpha, differs from the render too)
@@ -547,10 +547,9 @@ def test_completion_grows_an_addition_from_its_part_to_the_object() -> None:
 
 def test_completion_of_a_view_where_the_addition_owned_nothing_starts_from_m() -> None:
     """The second view's M holds the cube's left half, but the cube owns none of it there."""
-    off = _completion("all", (True, False), DetectConfig(complete_additions=True))[1]
+    off = _completion("all", (True, False), DetectConfig(complete_unowned_views=False))[1]
     assert not bool(off[0].any())
-    cfg = DetectConfig(complete_additions=True, complete_unowned_views=True)
-    mask, owner, truth = _completion("all", (True, False), cfg)[1]
+    mask, owner, truth = _completion("all", (True, False), DetectConfig())[1]  # on by default
     assert mask_scores(mask.numpy(), truth.numpy()).recall > 0.95 and bool((owner[mask] == 7).all())
 
 
