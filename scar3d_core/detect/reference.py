@@ -177,7 +177,7 @@ def reference_images(model: GaussianModel, post: Camera, depth: Tensor, alpha: T
 
 @dataclass(frozen=True)
 class SupportConfig:
-    """Change masks only where the baseline's photos saw the surface (`support_counts`).
+    """Change masks only where the baseline's photos saw the surface (`SupportCounter`).
 
     A CPU-trained 3DGS is soft and often wrong where its photos barely saw the scene (under a
     table, the floor at a camera's feet): a post photo differs from the render there without
