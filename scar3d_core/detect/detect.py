@@ -327,7 +327,8 @@ def detect_changes(
         ren = out.color.clamp(0, 1).float()
         renders.append(ren)
         depths.append((surface_depth(out) if cfg.median_depth else out.depth).double())
-        surfaces.append((surface_depth(out).double(), out.alpha))  # the support test's
+        if cfg.support.enabled:  # the support test reads the surface depth (`depths` may be the expected one)
+            surfaces.append((depths[-1] if cfg.median_depth else surface_depth(out).double(), out.alpha))
         features.append((enc.encode(ren), enc.encode(photo.float())))
         refs = reference_images(model, cam, surface_depth(out), out.alpha, baseline_photos, cfg.reference,
                                 cfg.raster)  # fmt: skip
