@@ -80,7 +80,7 @@ def write_result(
                     files["photo"] = f"views/{folder.name}/photo.png"
                 entry["masks"] = files
                 entry["regions"] = view.regions
-                entry["changed_fraction"] = float(view.change.float().mean())
+                entry["changed_fraction"] = _fraction(view.change)
             views.append(entry)
         written = []
         for target in targets or []:
@@ -93,7 +93,7 @@ def write_result(
                 files[kind] = f"targets/{folder.name}/{kind}.png"
             written.append({"name": target.name, "camera": target.camera.to_dict(), "masks": files,
                             "regions": target.regions,
-                            "changed_fraction": float(target.change.float().mean())})  # fmt: skip
+                            "changed_fraction": _fraction(target.change)})  # fmt: skip
         doc = {
             "format": RESULT_FORMAT,
             "format_version": RESULT_FORMAT_VERSION,
@@ -109,6 +109,11 @@ def write_result(
         if features is not None:
             _write_features(tmp / FEATURES_FILE, registrations, features)
     return out
+
+
+def _fraction(mask: Tensor) -> float:
+    """The share of True pixels of a (H, W) bool mask, counted exactly (a float32 mean drifts by 1e-9)."""
+    return int(mask.sum()) / mask.numel()
 
 
 def _feature_settings(config: FeatureConfig) -> dict[str, Any]:
