@@ -97,6 +97,21 @@ class DetectConfig:
     """Multi-view pruning."""
     regions: RegionConfig = field(default_factory=RegionConfig)
     """Change regions and their direction."""
+    relaxed_k_sigma: float = 2.5
+    """Voting and pruning read M joined with the 2D difference at this lower `k_sigma` (and
+    `relaxed_min_threshold`), a hysteresis across views: a changed object whose difference stays
+    under a view's threshold in half its views is still voted and not pruned for being outside M
+    there; the masks are drawn from M as before (0: off, the paper). Default since the
+    twenty-first session, with `recheck_views`: standard suite F1 0.528 -> 0.581 on one build,
+    room0_rotate1 0 -> 0.32, controls clean (docs/detection.md). Drawing the masks from the relaxed
+    masks too gave 0.584 but a false object in room2's control batch."""
+    relaxed_min_threshold: float = 0.03
+    """... and this lower `min_threshold` (feature units)."""
+    recheck_views: bool = True
+    """After the pixel refinement (`refine`), apply `min_views` and the viewpoint rule again to
+    the views each object still owns pixels in; one that fails loses its masks and is dropped (the
+    refinement can leave an object that passed on its unrefined masks in a single view: room1's
+    control batch kept one so). Default since the twenty-first session."""
     mask_share: float = 0.25
     """A pixel belongs to a removal's footprint when the region's kept Gaussians render at least
     this share of it (the footprint completes what the 2D mask missed)."""
@@ -349,6 +364,8 @@ def detect_changes(
         return novelty_map(render, photo, nov.novelty_radius, nov.novelty_sigma, nov.novelty_scale)
 
     m1s, m2s = [], []
+    relaxed = replace(cfg.difference, k_sigma=cfg.relaxed_k_sigma, min_threshold=cfg.relaxed_min_threshold)
+    lows: list[Tensor] = []  # per view [H, W] bool: the 2D difference at the relaxed thresholds
     photo_novelty, render_novelty = [], []  # per view [H, W]; filled only when something reads them
     pairs = zip(views, features, ref_features, renders, strict=True)
     for (cam, photo), (f_ren, f_post), f_refs, ren in pairs:
@@ -360,6 +377,9 @@ def detect_changes(
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)
+        if cfg.relaxed_k_sigma > 0:
+            low1, low2 = directional_masks(dist, cam.height, cam.width, relaxed)
+            lows.append(low1 | low2)
         if nov.novelty_radius > 0 and (change_masks is None or novelty_cue):
             photo_novelty.append(novelty(ren, photo.float()))
         if novelty_cue or (nov.render_novelty and nov.novelty_radius > 0 and change_masks is None):
@@ -385,8 +405,10 @@ def detect_changes(
         report("support", 0.48)
         t0 = time.perf_counter()
         counter = SupportCounter(model, baseline_photos, cfg.reference, cfg.support, cfg.raster)
-        masks = [m & counter.supported(cam, dep, a)
-                 for (cam, _), m, (dep, a) in zip(views, masks, surfaces, strict=True)]  # fmt: skip
+        seen = [counter.supported(cam, dep, a) for (cam, _), (dep, a) in zip(views, surfaces, strict=True)]
+        masks = [m & ok for m, ok in zip(masks, seen, strict=True)]
+        if lows:  # the relaxed masks too
+            lows = [low & ok for low, ok in zip(lows, seen, strict=True)]
         seconds["support"] = time.perf_counter() - t0
     results = [ViewResult(cam.name, cam, torch.zeros_like(m), torch.zeros_like(m), a, b, ren, depth=dep)
                for (cam, _), m, a, b, ren, dep
@@ -405,7 +427,8 @@ def detect_changes(
     report("voting", 0.5)
     t0 = time.perf_counter()
     cams = [cam for cam, _ in views]
-    traces = trace_views(model, cams, masks, cfg.raster)
+    tested = [m | low for m, low in zip(masks, lows, strict=True)] if lows and change_masks is None else masks
+    traces = trace_views(model, cams, tested, cfg.raster)
     votes, _ = aggregate_votes(traces, cfg.voting)
     selected = torch.nonzero(votes > cfg.voting.threshold).squeeze(1)
     seconds["voting"] = time.perf_counter() - t0
@@ -414,7 +437,7 @@ def detect_changes(
     if cfg.stage == "3d":
         keep = torch.ones(len(selected), dtype=torch.bool)
     else:
-        keep, _, _ = prune(selected, traces, masks, model.opacities.detach().double(), cfg.prune)
+        keep, _, _ = prune(selected, traces, tested, model.opacities.detach().double(), cfg.prune)
     centre_depths = [t.center_depth[selected][t.visible[selected]] for t in traces]
     pooled = torch.cat(centre_depths) if centre_depths else torch.zeros(0, dtype=torch.float64)
     depth_scale = float(pooled.median()) if len(pooled) else 1.0
@@ -444,6 +467,8 @@ def detect_changes(
         objects += added
     if cfg.refine.enabled:
         objects = _refine_masks(results, photos, objects, cfg.refine)
+        if cfg.recheck_views:
+            objects = _drop_thinly_seen(results, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
     if segmenter is not None:
         report("validation", 0.9)
@@ -816,6 +841,30 @@ def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list
     for obj in objects:
         obj.views = views_of[obj.id]
     return [obj for obj in objects if obj.views]
+
+
+def _drop_thinly_seen(
+    results: list[ViewResult], objects: list[ChangeObject], cfg: DetectConfig
+) -> list[ChangeObject]:
+    """The objects that still pass `_too_few_views` on the views they own pixels in; the others'
+    pixels leave every view's masks, owners and regions."""
+    cameras = {view.name: view.camera for view in results}
+    dropped = {
+        obj.id for obj in objects
+        if _too_few_views(torch.tensor([(a + b) / 2 for a, b in zip(obj.box_min, obj.box_max, strict=True)],
+                                       dtype=torch.float64), obj.views, cameras, cfg)
+    }  # fmt: skip
+    if not dropped:
+        return objects
+    gone = torch.tensor(sorted(dropped), dtype=torch.int64)
+    for view in results:
+        if view.owner is None:
+            continue
+        lost = torch.isin(view.owner, gone)
+        view.addition, view.removal = view.addition & ~lost, view.removal & ~lost
+        view.owner = torch.where(lost, -1, view.owner)
+        view.regions = [e for e in view.regions if int(e["object"]) not in dropped]  # type: ignore[call-overload]
+    return [obj for obj in objects if obj.id not in dropped]
 
 
 def _fill_hulls(view: ViewResult, addition: Tensor, removal: Tensor, owner: Tensor | None) -> None:

@@ -431,6 +431,66 @@ def test_hysteresis_grows_a_found_change_over_its_weaker_part_only() -> None:
     assert not bool(grown[40:50, 40:50].any())
 
 
+def test_relaxed_thresholds_keep_a_removal_that_half_the_views_show_only_faintly() -> None:
+    """`relaxed_k_sigma`: the cube is gone in two views and shows only 5% of its removal in the
+    other two (their difference stays under `min_threshold`). Pruned against M it is outside the
+    mask in half its views and lost; voted and pruned against M joined with the difference at the
+    relaxed thresholds it is one removal seen in every view, drawn where M holds it."""
+    cam, room, obj = _scene_with_object()
+    cams = _views(cam)
+    with_obj = GaussianModel.cat([room, obj])
+    with torch.no_grad():
+        present = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
+        gone = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    faint = 0.05
+    photos = gone[:2] + [(1 - faint) * p + faint * g for p, g in zip(present[2:], gone[2:], strict=True)]
+    views = list(zip(cams, photos, strict=True))
+    assert not detect_changes(with_obj, views, DetectConfig(relaxed_k_sigma=0.0)).objects
+    relaxed = DetectConfig(relaxed_k_sigma=2.5)
+    found = detect_changes(with_obj, views, relaxed)
+    assert [o.label for o in found.objects] == ["removal"] and len(found.objects[0].views) == 4
+    values = torch.zeros(len(with_obj), 1)
+    values[len(room) :] = 1.0
+    from scar3d_core.render import render_values
+
+    for k in range(2):
+        truth = (render_values(with_obj, cams[k], values)[0][..., 0] > 0.5).numpy()
+        assert mask_scores(found.views[k].removal.numpy(), truth).f1 > 0.6
+    assert not any(bool(v.addition.any()) for v in found.views)
+    # Nothing changed: the relaxed thresholds find nothing either.
+    assert not detect_changes(with_obj, list(zip(cams, present, strict=True)), relaxed).objects
+
+
+def test_an_object_the_refinement_left_in_one_view_is_dropped() -> None:
+    """`recheck_views`: after the refinement, an object owning pixels in one view of four loses
+    them (masks, owners, regions); one owning pixels in two views stays as it was."""
+    from scar3d_core.detect.detect import ChangeObject, ViewResult, _drop_thinly_seen
+
+    cam, _, _ = _scene_with_object()
+    cams = _views(cam)
+    centre = (cam.world_from_cam.double() @ torch.tensor([0.0, 0.0, 2.0, 1.0], dtype=torch.float64))[:3]
+    box = (centre - 0.1).tolist(), (centre + 0.1).tolist()
+    results = []
+    for k, c in enumerate(cams):
+        owner = torch.full((c.height, c.width), -1, dtype=torch.int64)
+        owner[10:20, 10:20] = 1 if k == 0 else -1  # the lone object: view 0 only
+        owner[30:40, 30:40] = 2 if k in (1, 2) else -1
+        none = torch.zeros(c.height, c.width, dtype=torch.bool)
+        regions = [
+            {"object": o, "label": "addition", "pixels": 100} for o in (1, 2) if bool((owner == o).any())
+        ]
+        results.append(ViewResult(c.name, c, owner >= 0, none, none, none, torch.zeros(c.height, c.width, 3),
+                                  regions=regions, owner=owner))  # fmt: skip
+    objects = [ChangeObject(1, "addition", *box, 0.0, 0, [cams[0].name]),
+               ChangeObject(2, "addition", *box, 0.0, 0, [cams[1].name, cams[2].name])]  # fmt: skip
+    kept = _drop_thinly_seen(results, objects, DetectConfig(recheck_views=True))
+    assert [o.id for o in kept] == [2]
+    assert not bool(results[0].addition.any()) and not bool((results[0].owner == 1).any())
+    assert results[0].regions == []
+    assert [int(r.addition.sum()) for r in results] == [0, 100, 100, 0]
+    assert [e["object"] for e in results[1].regions] == [2]
+
+
 @pytest.mark.parametrize(("reach", "far_kept"), [(-1, True), (3, False), (0, False)])
 def test_footprint_reach_limits_what_a_removal_footprint_completes(reach: int, far_kept: bool) -> None:
     """`DetectConfig.footprint_reach`: region 0 takes the mask's one component and its footprint
@@ -471,7 +531,9 @@ def test_refinement_cuts_the_toy_masks_to_where_photo_and_render_differ() -> Non
     with_obj = GaussianModel.cat([room, obj])
     values = torch.zeros(len(with_obj), 1)
     values[len(room) :] = 1.0
-    on, off = DetectConfig(), replace(DetectConfig(), refine=RefineConfig(enabled=False))
+    # The refinement alone: `recheck_views` (its own test) may drop what the cut leaves thin.
+    on = replace(DetectConfig(), recheck_views=False)
+    off = replace(on, refine=RefineConfig(enabled=False))
     assert on.refine.enabled  # the default
     for model, scene in ((with_obj, room), (room, with_obj)):  # removal, addition
         with torch.no_grad():
