@@ -60,6 +60,14 @@ def _scene_with_object():  # type: ignore[no-untyped-def]
     return cam, room, obj
 
 
+def _both_states(cams, room, with_obj):  # type: ignore[no-untyped-def]
+    """Each camera's render [H, W, 3] of the room with the cube and without it."""
+    with torch.no_grad():
+        present = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
+        gone = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    return present, gone
+
+
 def _views(cam, count: int = 4):  # type: ignore[no-untyped-def]
     target = (cam.world_from_cam.double() @ torch.tensor([0.0, 0.0, 2.0, 1.0], dtype=torch.float64))[:3]
     cams = []
@@ -130,9 +138,7 @@ def test_detection_labels_a_removal_and_an_addition(direction: str, depth_area: 
     cam, room, obj = _scene_with_object()
     cams = _views(cam)
     with_obj = GaussianModel.cat([room, obj])
-    with torch.no_grad():
-        photos_removed = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
-        photos_added = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
+    photos_added, photos_removed = _both_states(cams, room, with_obj)
     cfg = DetectConfig(direction=direction, depth_area=depth_area)
     removal = detect_changes(with_obj, list(zip(cams, photos_removed, strict=True)), cfg)
     addition = detect_changes(room, list(zip(cams, photos_added, strict=True)), cfg)
@@ -439,9 +445,7 @@ def test_relaxed_thresholds_keep_a_removal_that_half_the_views_show_only_faintly
     cam, room, obj = _scene_with_object()
     cams = _views(cam)
     with_obj = GaussianModel.cat([room, obj])
-    with torch.no_grad():
-        present = [rasterize(with_obj, c).color.clamp(0, 1).float() for c in cams]
-        gone = [rasterize(room, c).color.clamp(0, 1).float() for c in cams]
+    present, gone = _both_states(cams, room, with_obj)
     faint = 0.05
     photos = gone[:2] + [(1 - faint) * p + faint * g for p, g in zip(present[2:], gone[2:], strict=True)]
     views = list(zip(cams, photos, strict=True))
