@@ -366,6 +366,7 @@ def detect_changes(
     m1s, m2s = [], []
     relaxed = replace(cfg.difference, k_sigma=cfg.relaxed_k_sigma, min_threshold=cfg.relaxed_min_threshold)
     lows: list[Tensor] = []  # per view [H, W] bool: the 2D difference at the relaxed thresholds
+    relax = cfg.relaxed_k_sigma > 0 and change_masks is None and cfg.stage in ("full", "3d")  # read by voting
     photo_novelty, render_novelty = [], []  # per view [H, W]; filled only when something reads them
     pairs = zip(views, features, ref_features, renders, strict=True)
     for (cam, photo), (f_ren, f_post), f_refs, ren in pairs:
@@ -377,7 +378,7 @@ def detect_changes(
         m1, m2 = directional_masks(dist, cam.height, cam.width, cfg.difference)
         m1s.append(m1)
         m2s.append(m2)
-        if cfg.relaxed_k_sigma > 0:
+        if relax:
             low1, low2 = directional_masks(dist, cam.height, cam.width, relaxed)
             lows.append(low1 | low2)
         if nov.novelty_radius > 0 and (change_masks is None or novelty_cue):
@@ -427,7 +428,7 @@ def detect_changes(
     report("voting", 0.5)
     t0 = time.perf_counter()
     cams = [cam for cam, _ in views]
-    tested = [m | low for m, low in zip(masks, lows, strict=True)] if lows and change_masks is None else masks
+    tested = [m | low for m, low in zip(masks, lows, strict=True)] if lows else masks
     traces = trace_views(model, cams, tested, cfg.raster)
     votes, _ = aggregate_votes(traces, cfg.voting)
     selected = torch.nonzero(votes > cfg.voting.threshold).squeeze(1)
@@ -712,8 +713,8 @@ def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tupl
         active = [r for r in active if r not in weak]
 
 
-def _box_centre(region: Region) -> Tensor:
-    """The centre [3] of a region's box."""
+def _box_centre(region: Region | ChangeObject) -> Tensor:
+    """The centre [3] of a region's (or a change object's) box."""
     return (
         torch.tensor(region.box_min, dtype=torch.float64) + torch.tensor(region.box_max, dtype=torch.float64)
     ) / 2
@@ -849,11 +850,7 @@ def _drop_thinly_seen(
     """The objects that still pass `_too_few_views` on the views they own pixels in; the others'
     pixels leave every view's masks, owners and regions."""
     cameras = {view.name: view.camera for view in results}
-    dropped = {
-        obj.id for obj in objects
-        if _too_few_views(torch.tensor([(a + b) / 2 for a, b in zip(obj.box_min, obj.box_max, strict=True)],
-                                       dtype=torch.float64), obj.views, cameras, cfg)
-    }  # fmt: skip
+    dropped = {obj.id for obj in objects if _too_few_views(_box_centre(obj), obj.views, cameras, cfg)}
     if not dropped:
         return objects
     gone = torch.tensor(sorted(dropped), dtype=torch.int64)
