@@ -25,7 +25,8 @@ from scar3d_core.sfm.fold import (
     triangulate_pairs,
 )
 from scar3d_core.sfm.index import FeatureIndex
-from scar3d_core.sfm.localize import localize
+from scar3d_core.sfm.localize import LocalizeConfig, localize
+from scar3d_core.sfm.refine import RefineConfig
 from tests.conftest import SyntheticSite
 
 # The held-out photo against the folded model, compared with the truth: its rotation error may grow by
@@ -34,6 +35,11 @@ from tests.conftest import SyntheticSite
 FOLD_ROTATION_SLACK_DEG = 0.3
 FOLD_ROTATION_BAR_DEG = 0.5
 FOLD_CENTRE_BAR = 0.01
+# PnP poses, without the photometric refinement: on the fixture's 150-iteration (blurry) baseline the
+# refinement's acceptance is a knife edge (a 4% lower cost moved post_0003 by 0.78 deg, away from the
+# truth, on one build of the site and not on another), and the fold's points inherit the poses' errors:
+# with refined poses this test failed once (median depth error 0.048). The fold is what is tested here.
+PNP_ONLY = LocalizeConfig(refine=RefineConfig(enabled=False))
 
 
 def _camera(eye: list[float], name: str) -> Camera:
@@ -112,10 +118,10 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
     post = {p.name: p for p in synthetic_site.post_images}
     names = sorted(post)
     held = names[-1]
-    before = localize(bundle, {held: post[held]})[0]
+    before = localize(bundle, {held: post[held]}, PNP_ONLY)[0]
     assert before.registered, before.reason
 
-    regs = localize(bundle, {n: post[n] for n in names[:-1]})
+    regs = localize(bundle, {n: post[n] for n in names[:-1]}, PNP_ONLY)
     assert all(r.registered for r in regs), [r.reason for r in regs]
     views = [FoldView(f"v2_{r.name}", replace(r.camera, name=f"v2_{r.name}"), load_image(post[r.name]))
              for r in regs if r.camera is not None]  # fmt: skip
@@ -152,7 +158,7 @@ def test_a_folded_batch_adds_surface_points_and_keeps_registration(
         save_image(root / "images" / view.name, view.photo)
     folded = load_bundle(root)
     assert registration_index(folded).names == index.names + [v.name for v in views]
-    after = localize(folded, {held: post[held]})[0]
+    after = localize(folded, {held: post[held]}, PNP_ONLY)[0]
     assert after.registered, after.reason
     # Registering the held-out photo against the folded model is as accurate as before (its matches
     # now include the folded views).
