@@ -347,6 +347,15 @@ def main() -> None:
         "| vs v1 | new bytes | stored | bound | s detect / update |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
+    for r in rows:
+        lines.append(
+            f"| {r['step']} | {r['change']} | {r['f1']:.2f} | {r['iou']:.2f} | {r['registered']} "
+            f"({r.get('registered_on_v1', '-')}) | "
+            f"{r['rotation_deg']:.2f} | {r['center_px']:.1f} | {r['unchanged_psnr']:.2f} | "
+            f"{r['psnr_vs_v1']:.1f} | {r['new_bytes'] / 1e6:.2f} MB | {r['stored_bytes'] / 1e6:.1f} MB | "
+            f"{r['bound_bytes'] / 1e6:.1f} MB | "
+            f"{r['detect_s']} / {r['update_s']} |"
+        )
     if any("also_f1" in r for r in rows):
         lines += [
             "",
@@ -365,15 +374,6 @@ def main() -> None:
                 )
         means = [float(np.mean([r[k] for r in rows if "also_f1" in r])) for k in ("f1", "also_f1")]
         lines += ["", f"Mean step F1: {means[0]:.3f}, second configuration {means[1]:.3f}."]
-    for r in rows:
-        lines.append(
-            f"| {r['step']} | {r['change']} | {r['f1']:.2f} | {r['iou']:.2f} | {r['registered']} "
-            f"({r.get('registered_on_v1', '-')}) | "
-            f"{r['rotation_deg']:.2f} | {r['center_px']:.1f} | {r['unchanged_psnr']:.2f} | "
-            f"{r['psnr_vs_v1']:.1f} | {r['new_bytes'] / 1e6:.2f} MB | {r['stored_bytes'] / 1e6:.1f} MB | "
-            f"{r['bound_bytes'] / 1e6:.1f} MB | "
-            f"{r['detect_s']} / {r['update_s']} |"
-        )
     if probes:
         lines += [
             "",
