@@ -76,6 +76,12 @@ class LocalizeConfig:
     """... and the share of correspondences they must be."""
     ransac_max_error: float = 4.0
     """RANSAC reprojection threshold in pixels of the photo at the baseline's resolution."""
+    max_refined_inlier_error_px: float = 1.0
+    """A photometric refinement is kept only if the median reprojection error of the PnP inliers at
+    the refined pose exceeds theirs at the PnP pose by at most this (pixels of the photo at the
+    baseline's resolution): a refined pose that leaves the geometric evidence is wrong (on a blurry
+    baseline a 4% lower photometric cost moved a photo 0.78 deg off, docs/registration.md).
+    inf: no such test."""
     refine_focal_length: bool = False
     """Estimate the focal length with the pose (for photos from another camera without intrinsics)."""
     prior_max_rotation_deg: float = 15.0
@@ -265,7 +271,8 @@ def _register(
             "another place or too little of the baseline's views; take it where baseline photos were taken)"
         )
     q_idx, rows = np.array(sorted(pairs)).T
-    pose, inliers, camera = _pnp(xy[q_idx], index.points[rows], camera, cfg, ctx.reference.width / width)
+    per_photo_px = ctx.reference.width / width
+    pose, inliers, camera, inlier_mask = _pnp(xy[q_idx], index.points[rows], camera, cfg, per_photo_px)
     reg.num_inliers = inliers
     if inliers < cfg.min_inliers or inliers < cfg.min_inlier_ratio * len(pairs):
         raise _Failed(
@@ -281,6 +288,15 @@ def _register(
         rcam = camera.scaled(round(width * rscale), round(height * rscale)) if rscale < 1 else camera
         rphoto = resize(photo, rcam.width, rcam.height) if rscale < 1 else photo
         reg.refinement = refine_pose(ctx.bundle.model, rcam, rphoto, cfg.refine)
+        if reg.refinement.accepted:
+            kept = q_idx[inlier_mask], rows[inlier_mask]
+            growth = per_photo_px * inlier_error_growth(
+                camera, reg.refinement.cam_from_world, xy[kept[0]], index.points[kept[1]]
+            )
+            if growth > cfg.max_refined_inlier_error_px:
+                reason = (f"refinement raised the PnP inliers' median reprojection error by {growth:.2f} px "
+                          f"(> {cfg.max_refined_inlier_error_px:g}); kept PnP")  # fmt: skip
+                reg.refinement = replace(reg.refinement, cam_from_world=pose, accepted=False, reason=reason)
         camera = camera.with_pose(reg.refinement.cam_from_world)
     reg.camera = camera
     prior = priors.get(reg.name)
@@ -365,8 +381,9 @@ def _retrieve(desc: np.ndarray, kp_scale: np.ndarray, ctx: _Context, prior: Tens
 
 
 def _pnp(points2d: np.ndarray, points3d: np.ndarray, camera: Camera, cfg: LocalizeConfig,
-         baseline_per_photo_px: float) -> tuple[Tensor, int, Camera]:  # fmt: skip
-    """LO-RANSAC PnP + refinement: cam_from_world [4, 4], inlier count, the (maybe refined) camera."""
+         baseline_per_photo_px: float) -> tuple[Tensor, int, Camera, np.ndarray]:  # fmt: skip
+    """LO-RANSAC PnP + refinement of points2d [M, 2] / points3d [M, 3]: cam_from_world [4, 4], inlier
+    count, the (maybe refined) camera, the inliers [M] bool."""
     cam = pycolmap.Camera(
         model="PINHOLE", width=camera.width, height=camera.height,
         params=[camera.fx, camera.fy, camera.cx, camera.cy],
@@ -380,12 +397,25 @@ def _pnp(points2d: np.ndarray, points3d: np.ndarray, camera: Camera, cfg: Locali
         points2d.astype(np.float64), points3d.astype(np.float64), cam, est, ref
     )
     if answer is None:
-        return torch.eye(4, dtype=torch.float64), 0, camera
+        return torch.eye(4, dtype=torch.float64), 0, camera, np.zeros(len(points2d), bool)
     pose = np.eye(4)
     pose[:3] = answer["cam_from_world"].matrix()
     fx, fy, cx, cy = (float(v) for v in cam.params)
     refined = Camera(camera.width, camera.height, fx, fy, cx, cy, camera.cam_from_world, camera.name)
-    return torch.from_numpy(pose), int(answer["num_inliers"]), refined
+    inliers = np.asarray(answer["inlier_mask"], bool)
+    return torch.from_numpy(pose), int(answer["num_inliers"]), refined, inliers
+
+
+def inlier_error_growth(camera: Camera, refined: Tensor, xy: np.ndarray, points: np.ndarray) -> float:
+    """How far (pixels) the median reprojection error of correspondences xy [K, 2] / points [K, 3]
+    rises from `camera`'s pose to the pose `refined` [4, 4] (negative: it falls; 0 when K is 0)."""
+    if not len(xy):
+        return 0.0
+    world = torch.from_numpy(points).double()
+    target = torch.from_numpy(xy).double()
+    errors = [float((cam.project(world)[0] - target).norm(dim=1).median())
+              for cam in (camera, camera.with_pose(refined))]  # fmt: skip
+    return errors[1] - errors[0]
 
 
 def _deviation(camera: Camera, prior: Tensor) -> dict[str, float]:

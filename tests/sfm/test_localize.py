@@ -2,6 +2,7 @@
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -74,6 +75,39 @@ def test_post_change_views_register_accurately(site) -> None:  # type: ignore[no
             assert reg.refinement.cost_after <= reg.refinement.cost_before
         else:
             assert torch.equal(reg.camera.cam_from_world, reg.pnp_cam_from_world) and reg.refinement.reason
+
+
+def test_a_refinement_that_leaves_the_pnp_inliers_is_rejected(site, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+    """`max_refined_inlier_error_px`: a photometric refinement that moved the pose 0.8 deg (as one
+    did on a blurry baseline) and claims a lower cost is rejected for the PnP inliers' sake; one that
+    moved it 0.01 deg is kept."""
+    import scar3d_core.sfm.localize as localize_module
+
+    scene, bundle, _ = site
+    name, path = next(iter(_post(scene).items()))
+    real = localize_module.refine_pose
+
+    def turned(degrees: float):  # type: ignore[no-untyped-def]
+        def refine(model, camera, photo, config):  # type: ignore[no-untyped-def]
+            result = real(model, camera, photo, config)
+            twist = np.array([0.0, 0.0, 0.0, 0.0, math.radians(degrees), 0.0])
+            pose = torch.from_numpy(se3_exp(twist)) @ camera.cam_from_world.double()
+            return replace(result, cam_from_world=pose, accepted=True, reason="", cost_after=0.0)
+
+        return refine
+
+    monkeypatch.setattr(localize_module, "refine_pose", turned(0.8))
+    reg = localize(bundle, {name: path})[0]
+    assert reg.registered and reg.refinement is not None and not reg.refinement.accepted
+    assert "reprojection error" in reg.refinement.reason
+    assert torch.equal(reg.camera.cam_from_world, reg.pnp_cam_from_world)
+    # The test off: the turned pose is kept.
+    off = localize(bundle, {name: path}, LocalizeConfig(max_refined_inlier_error_px=math.inf))[0]
+    assert off.refinement is not None and off.refinement.accepted
+    assert not torch.equal(off.camera.cam_from_world, off.pnp_cam_from_world)
+    monkeypatch.setattr(localize_module, "refine_pose", turned(0.01))
+    small = localize(bundle, {name: path})[0]
+    assert small.refinement is not None and small.refinement.accepted
 
 
 def test_bad_photos_fail_with_reasons_and_do_not_stop_the_batch(site, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
