@@ -20,7 +20,8 @@ the change objects found.
 
 With `--update NAME=JSON` (UpdateConfig fields; repeatable), the first configuration's detection
 of each scenario is also turned into a scene update with each update configuration and scored on
-the scenario's held-out test and walk views (`eval/update_eval.py`, the baseline and our update).
+the scenario's held-out test and walk views (`eval/update_eval.py`, the baseline and our update;
+with `--compare` also Post-on-Pre and Mixed, once, beside the first update configuration).
 """
 
 from __future__ import annotations
@@ -42,7 +43,7 @@ from scar3d_core.configio import config_from_dict
 from scar3d_core.detect import DetectConfig, detect_changes
 from scar3d_core.detect.detect import DetectionResult
 from scar3d_core.detect.reference import BaselinePhotos
-from scar3d_core.eval.suite import ensure_baseline, score_detection
+from scar3d_core.eval.suite import UPDATE_ROWS, ensure_baseline, score_detection
 from scar3d_core.eval.update_eval import UpdateEvalConfig, evaluate_update
 from scar3d_core.scene.bundle import Bundle, load_bundle
 from scar3d_core.scene.imageio import load_image
@@ -95,9 +96,11 @@ def run_updates(
     detection: DetectionResult,
     photos: list[torch.Tensor],
     updates: dict[str, dict[str, Any]],
+    compare: bool = False,
 ) -> dict[str, Any]:
-    """`evaluate_update` (the baseline and our update) of one scenario's detection with each
-    update configuration: {name: result}. `photos`: the post photos [H, W, 3] of its views."""
+    """`evaluate_update` (the baseline and our update; with `compare` Post-on-Pre and Mixed too,
+    with the first) of one scenario's detection with each update configuration: {name: result}.
+    `photos`: the post photos [H, W, 3] of its views."""
     from scar3d_core.pipeline import cameras_into_bundle_frame
     from scar3d_core.synthetic import load_scene
 
@@ -105,7 +108,7 @@ def run_updates(
     mapped = cameras_into_bundle_frame(bundle, scene.cameras)
     out = {}
     for k, (name, data) in enumerate(updates.items()):  # G_pre (and its second batch) once, with the first
-        rows = ("baseline", "ours") if k == 0 else ("ours",)
+        rows = ("ours",) if k else ("baseline", "ours", *COMPARE_ROWS) if compare else ("baseline", "ours")
         cfg = UpdateEvalConfig(update=config_from_dict(UpdateConfig, data), rows=rows)
         u = evaluate_update(bundle, scene, mapped, detection, photos, cfg)
         u.pop("lpips", None)
@@ -126,6 +129,7 @@ def sweep(
     minutes: float | None,
     build: int,
     updates: dict[str, dict[str, Any]] | None = None,
+    compare: bool = False,
 ) -> dict[str, Any]:
     """{'scenarios': {name: {config: scores}}, 'means', 'single', 'controls'} (`score_detection`'s
     scores; a control is a batch whose views hold no change), and with `updates` 'updates':
@@ -163,7 +167,7 @@ def sweep(
                 if cname == next(iter(configs)) and updates and s["views"] > 0:
                     photos_post = [p for _, p in views]
                     out.setdefault("updates", {})[name] = run_updates(
-                        bundle, folder, result, photos_post, updates
+                        bundle, folder, result, photos_post, updates, compare
                     )
             out["scenarios"][name] = entry
     scored = {n: e for n, e in out["scenarios"].items() if e[next(iter(configs))]["views"] > 0}
@@ -199,6 +203,8 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 UPDATE_KEYS = ("psnr", "crop_psnr", "unchanged_psnr")
+COMPARE_ROWS = ("post_on_pre", "mixed")
+"""The comparison rows `--compare` adds (`eval/update_eval.py`)."""
 """The update scores the sweep reports, on the test and on the walk views."""
 
 
@@ -216,11 +222,13 @@ def update_markdown(updates: dict[str, dict[str, Any]]) -> list[str]:
         values = [u[name].get(views, {}).get(row, {}).get(key, np.nan) for u in updates.values()]
         return float(np.nanmean(values))
 
-    for label, row, name in [("G_pre", "baseline", names[0])] + [(n, "ours", n) for n in names]:
+    compared = [(UPDATE_ROWS[r], r, names[0]) for r in COMPARE_ROWS
+                if any(r in u[names[0]].get("scores", {}) for u in updates.values())]  # fmt: skip
+    for label, row, name in [("G_pre", "baseline", names[0])] + [(n, "ours", n) for n in names] + compared:
         cells = [f"{mean(v, row, k, name):.2f}" for v in ("scores", "walk_scores") for k in UPDATE_KEYS]
-        key = "second_batch_objects" if row == "ours" else "second_batch_objects_on_baseline"
-        second = np.mean([u[name].get(key, np.nan) for u in updates.values()])
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {second:.2f} |")
+        key = {"ours": "second_batch_objects", "baseline": "second_batch_objects_on_baseline"}.get(row)
+        second = f"{np.mean([u[name].get(key, np.nan) for u in updates.values()]):.2f}" if key else "-"
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {second} |")
     return lines
 
 
@@ -233,6 +241,9 @@ def main() -> None:
     parser.add_argument("--scenarios", default="", help="comma-separated scenario names (default: all)")
     parser.add_argument("--config", action="append", default=[], help="NAME=JSON or NAME=FILE.json")
     parser.add_argument("--update", action="append", default=[], help="NAME=JSON of UpdateConfig fields")
+    parser.add_argument(
+        "--compare", action="store_true", help="with --update: also Post-on-Pre and Mixed (the first one's)"
+    )
     parser.add_argument(
         "--no-default",
         action="store_true",
@@ -258,6 +269,7 @@ def main() -> None:
         args.minutes or None,
         args.build,
         dict(parse_config(text, UpdateConfig) for text in args.update) or None,
+        args.compare,
     )
     path = args.out or args.work / "sweep.json"
     path.write_text(json.dumps(result, indent=1, default=float))
