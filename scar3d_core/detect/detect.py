@@ -103,8 +103,9 @@ class DetectConfig:
     under a view's threshold in half its views is still voted and not pruned for being outside M
     there; the masks are drawn from M as before (0: off, the paper). Default since the
     twenty-first session, with `recheck_views`: standard suite F1 0.528 -> 0.581 on one build,
-    room0_rotate1 0 -> 0.32, controls clean (docs/detection.md). Drawing the masks from the relaxed
-    masks too gave 0.584 but a false object in room2's control batch."""
+    0.539 -> 0.599 on another (room0_rotate1 0 -> 0.32-0.38; the second build's room0 control gets
+    a false object, docs/detection.md). Drawing the masks from the relaxed masks too gave 0.584 but
+    a false object in room2's control batch."""
     relaxed_min_threshold: float = 0.03
     """... and this lower `min_threshold` (feature units)."""
     recheck_views: bool = True
