@@ -108,7 +108,9 @@ def run_updates(
     mapped = cameras_into_bundle_frame(bundle, scene.cameras)
     out = {}
     for k, (name, data) in enumerate(updates.items()):  # G_pre (and its second batch) once, with the first
-        rows = ("ours",) if k else ("baseline", "ours", *COMPARE_ROWS) if compare else ("baseline", "ours")
+        rows: tuple[str, ...] = ("ours",)
+        if k == 0:
+            rows = ("baseline", "ours", *COMPARE_ROWS) if compare else ("baseline", "ours")
         cfg = UpdateEvalConfig(update=config_from_dict(UpdateConfig, data), rows=rows)
         u = evaluate_update(bundle, scene, mapped, detection, photos, cfg)
         u.pop("lpips", None)
@@ -203,9 +205,9 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 UPDATE_KEYS = ("psnr", "crop_psnr", "unchanged_psnr")
+"""The update scores the sweep reports, on the test and on the walk views."""
 COMPARE_ROWS = ("post_on_pre", "mixed")
 """The comparison rows `--compare` adds (`eval/update_eval.py`)."""
-"""The update scores the sweep reports, on the test and on the walk views."""
 
 
 def update_markdown(updates: dict[str, dict[str, Any]]) -> list[str]:
