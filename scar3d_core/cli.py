@@ -360,24 +360,39 @@ def register(
     out: Annotated[Path, typer.Option(help="JSON file to write the registrations to.")],
     intrinsics: IntrinsicsOption = None,
     priors: PriorsOption = None,
-    refine: Annotated[bool, typer.Option(help="Refine poses photometrically against the render.")] = True,
+    refine: Annotated[
+        bool | None,
+        typer.Option(help="Refine poses photometrically against the render (default: the config's, on)."),
+    ] = None,
     cache_dir: CacheDirOption = None,
     ground_truth: Annotated[
         Path | None,
         typer.Option(help="cameras.json of true poses (any frame; lists baseline views): print errors."),
     ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON file of the LocalizeConfig fields that differ from the defaults (the 'localize' "
+            'part of the service\'s SCAR3D_PIPELINE_CONFIG), e.g. {"max_refined_inlier_error_px": 2}; '
+            "--refine and --cache-dir override it."
+        ),
+    ] = None,
 ) -> None:
     """Localize new photos against a baseline; failures are listed with the reason."""
     from dataclasses import replace
 
+    from scar3d_core.configio import load_config
     from scar3d_core.pipeline import read_cameras_json, register_batch, registration_errors
     from scar3d_core.scene.bundle import load_bundle
     from scar3d_core.sfm.localize import LocalizeConfig
 
-    cfg = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
-    cfg = replace(cfg, refine=replace(cfg.refine, enabled=refine))
     bar = _Bar("register")
     try:
+        cfg = load_config(LocalizeConfig, config)
+        if cache_dir is not None:
+            cfg = replace(cfg, cache_dir=str(cache_dir))
+        if refine is not None:
+            cfg = replace(cfg, refine=replace(cfg.refine, enabled=refine))
         given, prior_poses = _camera_inputs(intrinsics, priors)
         regs = register_batch(bundle, images, cfg, given, prior_poses, progress=bar)
         bar.close()

@@ -190,6 +190,14 @@ def test_cli_register_writes_registrations_and_errors(site, tmp_path: Path) -> N
     assert data["errors"]["registered"] == 4 and "median rotation error" in result.output
     missing = CliRunner().invoke(app, ["register", str(tmp_path / "nope"), str(tmp_path), "--out", str(out)])
     assert missing.exit_code == 2 and "no such bundle" in missing.output
+    # LocalizeConfig fields from --config (the service's "localize"): refinement off there.
+    config = tmp_path / "localize.json"
+    config.write_text(json.dumps({"refine": {"enabled": False}}))
+    assert CliRunner().invoke(app, args + ["--config", str(config)]).exit_code == 0
+    assert [r["refinement"] for r in json.loads(out.read_text())["registrations"]] == [None] * 4
+    config.write_text(json.dumps({"ransac_error": 4}))
+    wrong = CliRunner().invoke(app, args + ["--config", str(config)])
+    assert wrong.exit_code == 2 and "ransac_error" in wrong.output
 
 
 def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
