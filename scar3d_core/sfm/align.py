@@ -116,3 +116,10 @@ def nearest_views(cam_from_world: Tensor, cameras: Sequence[Camera], extent: flo
         cos = float(cam.cam_from_world.double()[2, :3] @ axis)
         scores.append(dist + (1.0 - cos))
     return [int(i) for i in np.argsort(scores)]
+
+
+def reprojection(camera: Camera, points: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel errors [N] of points [N, 3] against keypoints [N, 2], and their depths [N]."""
+    uv, z = camera.project(torch.from_numpy(points).double())
+    err = (uv - torch.from_numpy(xy).double()).norm(dim=1)
+    return err.numpy(), z.numpy()

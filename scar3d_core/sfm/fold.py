@@ -30,13 +30,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 from torch import Tensor
 
 from scar3d_core.errors import Scar3dError
 from scar3d_core.scene.bundle import FOLDS_DIR, Bundle
 from scar3d_core.scene.camera import Camera
-from scar3d_core.sfm.align import camera_extent, nearest_views
+from scar3d_core.sfm.align import camera_extent, nearest_views, reprojection
 from scar3d_core.sfm.features import FeatureConfig, MatchConfig, SiftExtractor, dequantise, match, quantise
 from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig, load_or_build_index
 
@@ -262,13 +261,6 @@ def fold_batch(
                 new_points, dropped, retrieval, kept)  # fmt: skip
 
 
-def _reprojection(camera: Camera, points: np.ndarray, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixel errors [N] of points [N, 3] against keypoints [N, 2], and their depths [N]."""
-    uv, z = camera.project(torch.from_numpy(points).double())
-    err = (uv - torch.from_numpy(xy)).norm(dim=1)
-    return err.numpy(), z.numpy()
-
-
 def _tie_to_index(index: FeatureIndex, alive: np.ndarray, extent: float, camera: Camera, xy: np.ndarray,
                   desc: np.ndarray, cfg: FoldConfig) -> np.ndarray:  # fmt: skip
     """[M] int64: the live 3D point row each keypoint is tied to, or -1."""
@@ -281,7 +273,7 @@ def _tie_to_index(index: FeatureIndex, alive: np.ndarray, extent: float, camera:
         q, r = pairs[:, 0], index.point_rows[b][pairs[:, 1]]
         ok = alive[r]
         q, r = q[ok], r[ok]
-        err, z = _reprojection(camera, index.points[r], xy[q])
+        err, z = reprojection(camera, index.points[r], xy[q])
         good = (z > 0) & (err <= cfg.max_reprojection_px) & (err < best[q])
         rows[q[good]], best[q[good]] = r[good], err[good]
     return rows
@@ -320,8 +312,8 @@ def _triangulate(views: Sequence[FoldView], feats: list[Features], tied: list[np
             qa, qb = free_a[pairs[:, 0]], free_b[pairs[:, 1]]
             cam_a, cam_b = views[a].camera, views[b].camera
             xyz = triangulate_pairs(cam_a, cam_b, feats[a][0][qa], feats[b][0][qb])
-            err_a, z_a = _reprojection(cam_a, xyz, feats[a][0][qa])
-            err_b, z_b = _reprojection(cam_b, xyz, feats[b][0][qb])
+            err_a, z_a = reprojection(cam_a, xyz, feats[a][0][qa])
+            err_b, z_b = reprojection(cam_b, xyz, feats[b][0][qb])
             ray_a = xyz - cam_a.center.double().numpy()
             ray_b = xyz - cam_b.center.double().numpy()
             cos = np.sum(ray_a * ray_b, 1) / np.maximum(

@@ -28,7 +28,7 @@ from scar3d_core.imageops import gaussian_blur
 from scar3d_core.scene.bundle import FEATURE_INDEX, Bundle, load_bundle
 from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.imageio import load_image
-from scar3d_core.sfm.align import camera_extent, nearest_views
+from scar3d_core.sfm.align import camera_extent, nearest_views, reprojection
 from scar3d_core.sfm.features import MatchConfig, SiftExtractor, count_matches, match
 from scar3d_core.sfm.fold import registration_index
 from scar3d_core.sfm.index import FeatureIndex, FeatureIndexConfig
@@ -271,8 +271,9 @@ def _register(
             "another place or too little of the baseline's views; take it where baseline photos were taken)"
         )
     q_idx, rows = np.array(sorted(pairs)).T
+    points2d, points3d = xy[q_idx], index.points[rows]
     per_photo_px = ctx.reference.width / width
-    pose, inliers, camera, inlier_mask = _pnp(xy[q_idx], index.points[rows], camera, cfg, per_photo_px)
+    pose, inliers, camera, inlier_mask = _pnp(points2d, points3d, camera, cfg, per_photo_px)
     reg.num_inliers = inliers
     if inliers < cfg.min_inliers or inliers < cfg.min_inlier_ratio * len(pairs):
         raise _Failed(
@@ -289,9 +290,8 @@ def _register(
         rphoto = resize(photo, rcam.width, rcam.height) if rscale < 1 else photo
         reg.refinement = refine_pose(ctx.bundle.model, rcam, rphoto, cfg.refine)
         if reg.refinement.accepted:
-            kept = q_idx[inlier_mask], rows[inlier_mask]
             growth = per_photo_px * inlier_error_growth(
-                camera, reg.refinement.cam_from_world, xy[kept[0]], index.points[kept[1]]
+                camera, reg.refinement.cam_from_world, points2d[inlier_mask], points3d[inlier_mask]
             )
             if growth > cfg.max_refined_inlier_error_px:
                 reason = (f"refinement raised the PnP inliers' median reprojection error by {growth:.2f} px "
@@ -411,11 +411,10 @@ def inlier_error_growth(camera: Camera, refined: Tensor, xy: np.ndarray, points:
     rises from `camera`'s pose to the pose `refined` [4, 4] (negative: it falls; 0 when K is 0)."""
     if not len(xy):
         return 0.0
-    world = torch.from_numpy(points).double()
-    target = torch.from_numpy(xy).double()
-    errors = [float((cam.project(world)[0] - target).norm(dim=1).median())
-              for cam in (camera, camera.with_pose(refined))]  # fmt: skip
-    return errors[1] - errors[0]
+    before, after = (
+        float(np.median(reprojection(cam, points, xy)[0])) for cam in (camera, camera.with_pose(refined))
+    )
+    return after - before
 
 
 def _deviation(camera: Camera, prior: Tensor) -> dict[str, float]:
