@@ -96,7 +96,13 @@ class RefineResult:
     cost_after: float  # ... at the refined pose
     rotation_change_deg: float
     translation_change: float  # in scene units
-    inlier_fraction: float  # covered pixels whose residual is within the Cauchy scale, at the kept pose
+    inlier_fraction_before: float  # covered pixels whose residual is within the Cauchy scale, initial pose
+    inlier_fraction_after: float  # ... at the refined pose
+
+    @property
+    def inlier_fraction(self) -> float:
+        """The inlier fraction at the kept pose (the refined one if accepted, else the initial)."""
+        return self.inlier_fraction_after if self.accepted else self.inlier_fraction_before
 
     def to_dict(self) -> dict[str, object]:
         return {
@@ -107,6 +113,8 @@ class RefineResult:
             "rotation_change_deg": self.rotation_change_deg,
             "translation_change": self.translation_change,
             "inlier_fraction": self.inlier_fraction,
+            "inlier_fraction_before": self.inlier_fraction_before,
+            "inlier_fraction_after": self.inlier_fraction_after,
         }
 
 
@@ -326,7 +334,7 @@ def refine_pose(model: GaussianModel, camera: Camera, photo: Tensor, config: Ref
     cost_before, c_full, inl_before = _full_cost(sub, camera, full, raster, cfg, None)
     if not math.isfinite(cost_before):
         return RefineResult(init, False, "the baseline renders nothing at this pose", math.inf, math.inf,
-                            0.0, 0.0, 0.0)  # fmt: skip
+                            0.0, 0.0, 0.0, 0.0)  # fmt: skip
     if cfg.method == "direct":
         pose = _refine_direct(sub, camera, photo64, raster, cfg)
     else:
@@ -354,7 +362,7 @@ def refine_pose(model: GaussianModel, camera: Camera, photo: Tensor, config: Ref
         )
     accepted = not reason
     return RefineResult(pose if accepted else init, accepted, reason, cost_before, cost_after, rot_change,
-                        moved, inl_after if accepted else inl_before)  # fmt: skip
+                        moved, inl_before, inl_after)  # fmt: skip
 
 
 def _level_camera(camera: Camera, scale: float) -> Camera:

@@ -92,7 +92,8 @@ def test_a_refinement_that_leaves_the_pnp_inliers_is_rejected(site, monkeypatch)
             result = real(model, camera, photo, config)
             twist = np.array([0.0, 0.0, 0.0, 0.0, math.radians(degrees), 0.0])
             pose = torch.from_numpy(se3_exp(twist)) @ camera.cam_from_world.double()
-            return replace(result, cam_from_world=pose, accepted=True, reason="", cost_after=0.0)
+            return replace(result, cam_from_world=pose, accepted=True, reason="", cost_after=0.0,
+                           inlier_fraction_after=1.0)  # fmt: skip
 
         return refine
 
@@ -101,9 +102,12 @@ def test_a_refinement_that_leaves_the_pnp_inliers_is_rejected(site, monkeypatch)
     assert reg.registered and reg.refinement is not None and not reg.refinement.accepted
     assert "reprojection error" in reg.refinement.reason
     assert torch.equal(reg.camera.cam_from_world, reg.pnp_cam_from_world)
+    # What it reports is of the kept (PnP) pose, not the rejected one.
+    assert reg.refinement.inlier_fraction == reg.refinement.inlier_fraction_before < 1.0
     # The test off: the turned pose is kept.
     off = localize(bundle, {name: path}, LocalizeConfig(max_refined_inlier_error_px=math.inf))[0]
     assert off.refinement is not None and off.refinement.accepted
+    assert off.refinement.inlier_fraction == 1.0
     assert not torch.equal(off.camera.cam_from_world, off.pnp_cam_from_world)
     monkeypatch.setattr(localize_module, "refine_pose", turned(0.01))
     small = localize(bundle, {name: path})[0]
@@ -231,11 +235,17 @@ def test_cli_detect_writes_the_change_result_bundle(site, tmp_path: Path) -> Non
     # views, so --align-targets maps it; its other entries (the post, test and walk views' true cameras)
     # are the targets.
     targets = ["--targets", str(scene.root / "cameras.json"), "--align-targets"]
-    with_config = CliRunner().invoke(app, other + ["--config", str(config), "--stage", "full", *targets])
+    # Registration's settings from --localize-config (the service's 'localize'): refinement off.
+    localize_config = tmp_path / "localize.json"
+    localize_config.write_text(json.dumps({"refine": {"enabled": False}}))
+    options = ["--config", str(config), "--stage", "full", "--localize-config", str(localize_config)]
+    with_config = CliRunner().invoke(app, other + options + targets)
     assert with_config.exit_code == 0, with_config.output
     summary = with_config.output.splitlines()[-1]
     assert "residual" not in summary and "pruning" in summary and "targets" in summary, with_config.output
     r2 = json.loads((tmp_path / "r2" / "result.json").read_text())
+    assert [v["refinement"] for v in r2["views"]] == [None] * 4
+    assert all(v["refinement"] is not None for v in doc["views"])
     held_out = [n for split, names in scene.splits.items() if split != "pre" for n in names]
     assert sorted(t["name"] for t in r2["targets"]) == sorted(held_out)
     for target in r2["targets"]:
