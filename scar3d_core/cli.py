@@ -444,6 +444,13 @@ def detect(
             "the options above override it."
         ),
     ] = None,
+    localize_config: Annotated[
+        Path | None,
+        typer.Option(
+            help="JSON file of the LocalizeConfig fields for registering the photos (as `scar3d register "
+            "--config`, the 'localize' part of SCAR3D_PIPELINE_CONFIG); --cache-dir overrides it."
+        ),
+    ] = None,
     cache_dir: CacheDirOption = None,
     targets: Annotated[
         Path | None,
@@ -469,9 +476,11 @@ def detect(
     from scar3d_core.scene.bundle import load_bundle
     from scar3d_core.sfm.localize import LocalizeConfig
 
-    loc = LocalizeConfig(cache_dir=None if cache_dir is None else str(cache_dir))
     bar = _Bar("detect")
     try:
+        loc = load_config(LocalizeConfig, localize_config)
+        if cache_dir is not None:
+            loc = replace(loc, cache_dir=str(cache_dir))
         det = load_config(DetectConfig, config)
         model = det.encoder_model if encoder_model is None else str(encoder_model)
         det = replace(det, encoder=encoder or det.encoder, stage=stage or det.stage, encoder_model=model)
