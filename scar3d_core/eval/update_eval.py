@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -27,6 +27,7 @@ from torch import Tensor
 
 from scar3d_core.detect.components import dilate
 from scar3d_core.detect.detect import DetectConfig, DetectionResult, detect_changes
+from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.detect.result import removal_gaussians
 from scar3d_core.eval.lpips import LpipsOnnx
 from scar3d_core.eval.metrics import psnr, ssim
@@ -159,9 +160,31 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
     if walk[0]:
         out["walk_scores"] = {row: score_model(m, *walk, cfg, lpips) for row, m in models.items()}
     if "ours" in models:  # a second batch of the post-change scene against the updated one
-        second = detect_changes(models["ours"], list(zip(cams, truth, strict=True)), DetectConfig())
+        batch = list(zip(cams, truth, strict=True))
+        after = photos_after_update(bundle, detection, photos)
+        second = detect_changes(models["ours"], batch, DetectConfig(), baseline_photos=after)
         out["second_batch_objects"] = len(second.objects)
         if "baseline" in models:
-            first = detect_changes(models["baseline"], list(zip(cams, truth, strict=True)), DetectConfig())
+            before = BaselinePhotos.of_bundle(bundle)
+            first = detect_changes(models["baseline"], batch, DetectConfig(), baseline_photos=before)
             out["second_batch_objects_on_baseline"] = len(first.objects)
     return out
+
+
+def photos_after_update(bundle: Bundle, detection: DetectionResult, photos: list[Tensor]) -> BaselinePhotos:
+    """The photos the next version carries, as `pipeline.update_bundle` writes it with the fold on:
+    the baseline's (stale where the scene changed) and the batch's registered views (`photos`:
+    [H, W, 3] in the order of `detection.views`), so the second batch is detected as a user's
+    next batch would be (residual voting and the references read them)."""
+    base = BaselinePhotos.of_bundle(bundle)
+    batch = {f"{FOLDED_PREFIX}{v.camera.name}": p for v, p in zip(detection.views, photos, strict=True)}
+    folded = [replace(v.camera, name=f"{FOLDED_PREFIX}{v.camera.name}") for v in detection.views]
+
+    def load(cam: Camera) -> Tensor:
+        return batch[cam.name] if cam in folded else base.load(cam)  # cameras compare by identity
+
+    return BaselinePhotos(base.cameras + folded, load)
+
+
+FOLDED_PREFIX = "folded_"
+"""Names of the batch's views among the next version's photos (kept apart from the baseline's)."""
