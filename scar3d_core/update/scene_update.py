@@ -98,6 +98,15 @@ class UpdateConfig:
     """The unchanged surface around a mask component is read in a ring this many pixels wide."""
     opaque_alpha: float = 0.5
     """... on the pixels the baseline renders at least this opaque."""
+    fill_depth_tolerance: float = 0.5
+    """A seed on a removal pixel is put at the depth the baseline renders there without the removed
+    Gaussians (what the object hid) where that is opaque and within this fraction of the
+    surrounding surface's depth; elsewhere at the surrounding surface's depth (0: always there, a
+    plane facing the camera across the whole component, the rule before the twenty-third
+    session). That plane stood in front of the surface behind a removed box on a table and hid an
+    unchanged object from other viewpoints: room0_remove4's unchanged pixels on the walk views
+    -0.83 dB -> -0.06 dB against G_pre; five scenarios: change crops +0.27 dB (test) and +0.37 dB
+    (walk), second-batch objects 4 -> 3 (docs/update.md). 1.0 and 10000 gave the same means."""
     hull: HullConfig = field(default_factory=HullConfig)
     """An addition's seed depth is searched along its ray up to the surrounding surface's depth:
     the point inside the addition masks of the most other views that see it (`detect/hull.py`)."""
@@ -284,6 +293,10 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tu
                 around = depth[comp & opaque]
             if len(around):
                 seed_depth[comp] = float(around.median())
+        if cfg.fill_depth_tolerance > 0:
+            behind = view.removal & opaque & (seed_depth > 0) & (depth > 0)
+            behind &= (depth - seed_depth).abs() <= cfg.fill_depth_tolerance * seed_depth
+            seed_depth = torch.where(behind, depth, seed_depth)
         pick = grid(view.change, s) & view.change & (seed_depth > 0)
         if not bool(pick.any()):
             continue

@@ -102,10 +102,16 @@ def test_a_removal_redraws_the_ring_in_views_the_batch_did_not_see() -> None:
     with torch.no_grad():
         wanted = rasterize(truth, test).color.clamp(0, 1)
     scores = {}
-    for name, cfg in (("off", replace(FAST, footprint=FootprintConfig(enabled=False))), ("on", FAST)):
+    # The footprint on its own: fill seeds on one plane per component (the rule before
+    # `fill_depth_tolerance`), with and without it; then the default, whose fill seeds lie on the
+    # surface behind the removed Gaussians and redraw this ring better still.
+    plane = replace(FAST, fill_depth_tolerance=0.0)
+    off = replace(plane, footprint=FootprintConfig(enabled=False))
+    for name, cfg in (("off", off), ("on", plane), ("default", FAST)):
         out = update_scene(baseline, views, removed, cfg, anchors=anchors)
         for key, value in out.model.parameters().items():  # the room comes first, untouched
             assert torch.equal(value[: len(room)], room.parameters()[key]), key
         with torch.no_grad():
             scores[name] = psnr(rasterize(out.model, test).color.clamp(0, 1), wanted, ring)
-    assert scores["on"] > scores["off"] + 2.0
+    assert scores["on"] > scores["off"] + 2.0, scores
+    assert scores["default"] > scores["on"] + 2.0, scores

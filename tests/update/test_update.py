@@ -118,3 +118,28 @@ def test_densification_adds_new_gaussians_inside_the_change_only() -> None:
     pairs = zip(fit_dense, fit_plain, photos, masks, strict=True)
     gain = [psnr(d, p, m) - psnr(a, p, m) for d, a, p, m in pairs]
     assert sum(gain) / len(gain) > -0.5, gain
+
+
+def test_fill_seeds_go_where_the_removed_object_hid_the_surface() -> None:
+    """`fill_depth_tolerance`: seeds on a removal's pixels lie on the surface the baseline renders
+    behind the removed object, not on one plane facing the camera at the surrounding depth."""
+    from dataclasses import replace
+
+    from scar3d_core.detect.reference import surface_depth
+    from scar3d_core.update.scene_update import _seed
+
+    room, _, _, cams, photos, masks = removal_case()
+    cam = cams[0]  # 12 degrees off the wall's normal: the wall's depth varies across the mask
+    view = UpdateView(cam, photos[0], torch.zeros_like(masks[0]), masks[0])
+    with torch.no_grad():
+        wall = surface_depth(rasterize(room, cam)).double()
+
+    def off_the_wall(tolerance: float) -> float:
+        seeds, fills = _seed(room, [view], replace(FAST, fill_depth_tolerance=tolerance))
+        assert len(seeds) > 20 and bool(fills.all())
+        uv, z = cam.project(seeds.means.double())
+        u, v = uv[:, 0].long().clamp(0, cam.width - 1), uv[:, 1].long().clamp(0, cam.height - 1)
+        return float(((z - wall[v, u]).abs() / wall[v, u]).max())
+
+    assert off_the_wall(FAST.fill_depth_tolerance) < 1e-3  # each seed at the depth rendered at its pixel
+    assert off_the_wall(0.0) > 0.01  # off: one depth for the whole component
