@@ -171,6 +171,10 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
     return out
 
 
+FOLDED_PREFIX = "folded_"
+"""Names of the batch's views among the next version's photos (kept apart from the baseline's)."""
+
+
 def photos_after_update(bundle: Bundle, detection: DetectionResult, photos: list[Tensor]) -> BaselinePhotos:
     """The photos the next version carries, as `pipeline.update_bundle` writes it with the fold on:
     the baseline's (stale where the scene changed) and the batch's registered views (`photos`:
@@ -184,7 +188,3 @@ def photos_after_update(bundle: Bundle, detection: DetectionResult, photos: list
         return batch[cam.name] if cam in folded else base.load(cam)  # cameras compare by identity
 
     return BaselinePhotos(base.cameras + folded, load)
-
-
-FOLDED_PREFIX = "folded_"
-"""Names of the batch's views among the next version's photos (kept apart from the baseline's)."""
