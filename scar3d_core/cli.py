@@ -6,7 +6,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import torch
 import typer
@@ -17,6 +17,9 @@ from scar3d_core.render import RasterConfig, rasterize
 from scar3d_core.scene import Camera, read_ply, write_ply
 from scar3d_core.scene.imageio import depth_to_image, save_image
 from scar3d_core.scene.random_scene import default_camera, surface_scene
+
+if TYPE_CHECKING:
+    from scar3d_core.sfm.localize import LocalizeConfig
 
 app = typer.Typer(
     help="scar3d: keep 3D Gaussian Splatting models of real places up to date.",
@@ -353,6 +356,18 @@ def _camera_inputs(
     return given, poses
 
 
+def _localize_config(path: Path | None, cache_dir: Path | None) -> LocalizeConfig:
+    """LocalizeConfig from a JSON file of the fields that differ (None: the defaults), with
+    `--cache-dir` over the file's."""
+    from dataclasses import replace
+
+    from scar3d_core.configio import load_config
+    from scar3d_core.sfm.localize import LocalizeConfig
+
+    cfg = load_config(LocalizeConfig, path)
+    return cfg if cache_dir is None else replace(cfg, cache_dir=str(cache_dir))
+
+
 @app.command()
 def register(
     bundle: Annotated[Path, typer.Argument(help="The site's baseline bundle (a version folder).")],
@@ -381,16 +396,12 @@ def register(
     """Localize new photos against a baseline; failures are listed with the reason."""
     from dataclasses import replace
 
-    from scar3d_core.configio import load_config
     from scar3d_core.pipeline import read_cameras_json, register_batch, registration_errors
     from scar3d_core.scene.bundle import load_bundle
-    from scar3d_core.sfm.localize import LocalizeConfig
 
     bar = _Bar("register")
     try:
-        cfg = load_config(LocalizeConfig, config)
-        if cache_dir is not None:
-            cfg = replace(cfg, cache_dir=str(cache_dir))
+        cfg = _localize_config(config, cache_dir)
         if refine is not None:
             cfg = replace(cfg, refine=replace(cfg.refine, enabled=refine))
         given, prior_poses = _camera_inputs(intrinsics, priors)
@@ -474,13 +485,10 @@ def detect(
     from scar3d_core.detect import DetectConfig
     from scar3d_core.pipeline import detect_batch, read_target_cameras
     from scar3d_core.scene.bundle import load_bundle
-    from scar3d_core.sfm.localize import LocalizeConfig
 
     bar = _Bar("detect")
     try:
-        loc = load_config(LocalizeConfig, localize_config)
-        if cache_dir is not None:
-            loc = replace(loc, cache_dir=str(cache_dir))
+        loc = _localize_config(localize_config, cache_dir)
         det = load_config(DetectConfig, config)
         model = det.encoder_model if encoder_model is None else str(encoder_model)
         det = replace(det, encoder=encoder or det.encoder, stage=stage or det.stage, encoder_model=model)

@@ -8,6 +8,7 @@ from types import SimpleNamespace
 
 import torch
 
+from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.eval.update_eval import FOLDED_PREFIX, photos_after_update
 from scar3d_core.scene.imageio import save_image
 from scar3d_core.scene.random_scene import default_camera
@@ -22,7 +23,7 @@ def test_the_next_version_carries_the_baseline_photos_and_the_batch(tmp_path: Pa
     bundle = SimpleNamespace(cameras=[base_cam], image_path=lambda name: tmp_path / f"{name}.png")
     detection = SimpleNamespace(views=[SimpleNamespace(camera=batch_cam)])
     photo = torch.full((6, 8, 3), 0.75)
-    after = photos_after_update(bundle, detection, [photo])  # type: ignore[arg-type]
+    after = photos_after_update(BaselinePhotos.of_bundle(bundle), detection, [photo])  # type: ignore[arg-type]
     assert [c.name for c in after.cameras] == ["view_0", f"{FOLDED_PREFIX}view_0"]
     folded = after.cameras[1]
     assert folded.fx == batch_cam.fx and torch.equal(folded.cam_from_world, batch_cam.cam_from_world)

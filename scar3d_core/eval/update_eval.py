@@ -161,11 +161,11 @@ def evaluate_update(bundle: Bundle, scene: SyntheticScene, test_cameras: dict[st
         out["walk_scores"] = {row: score_model(m, *walk, cfg, lpips) for row, m in models.items()}
     if "ours" in models:  # a second batch of the post-change scene against the updated one
         batch = list(zip(cams, truth, strict=True))
-        after = photos_after_update(bundle, detection, photos)
+        before = BaselinePhotos.of_bundle(bundle)  # one photo cache for both batches
+        after = photos_after_update(before, detection, photos)
         second = detect_changes(models["ours"], batch, DetectConfig(), baseline_photos=after)
         out["second_batch_objects"] = len(second.objects)
         if "baseline" in models:
-            before = BaselinePhotos.of_bundle(bundle)
             first = detect_changes(models["baseline"], batch, DetectConfig(), baseline_photos=before)
             out["second_batch_objects_on_baseline"] = len(first.objects)
     return out
@@ -175,16 +175,17 @@ FOLDED_PREFIX = "folded_"
 """Names of the batch's views among the next version's photos (kept apart from the baseline's)."""
 
 
-def photos_after_update(bundle: Bundle, detection: DetectionResult, photos: list[Tensor]) -> BaselinePhotos:
+def photos_after_update(
+    base: BaselinePhotos, detection: DetectionResult, photos: list[Tensor]
+) -> BaselinePhotos:
     """The photos the next version carries, as `pipeline.update_bundle` writes it with the fold on:
-    the baseline's (stale where the scene changed) and the batch's registered views (`photos`:
-    [H, W, 3] in the order of `detection.views`), so the second batch is detected as a user's
-    next batch would be (residual voting and the references read them)."""
-    base = BaselinePhotos.of_bundle(bundle)
-    batch = {f"{FOLDED_PREFIX}{v.camera.name}": p for v, p in zip(detection.views, photos, strict=True)}
+    the baseline's (`base`, stale where the scene changed) and the batch's registered views
+    (`photos`: [H, W, 3] in the order of `detection.views`), so the second batch is detected as a
+    user's next batch would be (residual voting and the references read them)."""
     folded = [replace(v.camera, name=f"{FOLDED_PREFIX}{v.camera.name}") for v in detection.views]
+    photo_of = {id(cam): p for cam, p in zip(folded, photos, strict=True)}  # cameras compare by identity
 
     def load(cam: Camera) -> Tensor:
-        return batch[cam.name] if cam in folded else base.load(cam)  # cameras compare by identity
+        return photo_of[id(cam)] if id(cam) in photo_of else base.photo(base.cameras.index(cam))
 
     return BaselinePhotos(base.cameras + folded, load)
