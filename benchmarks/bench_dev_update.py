@@ -7,7 +7,11 @@ updated version and from Post-on-Pre (G_pre fine-tuned on the 6 batch photos,
 full image, PSNR of the change-centric crop and of the unchanged pixels.
 
     python benchmarks/bench_dev_update.py --work /tmp/devupd [--scene ../shared/data/blender_dev/scene2]
-        [--iterations N] [--write docs/benchmarks.md]
+        [--iterations N] [--write docs/benchmarks.md] [--update-config F] [--reuse-results]
+
+`--update-config F` passes F (an UpdateConfig JSON) to `scar3d update --config`; with
+`--reuse-results` each scenario's detection from an earlier run under --work is kept, so that two
+update settings are compared on the same masks.
 """
 
 from __future__ import annotations
@@ -79,6 +83,12 @@ def _change(gt: Path, stem: str) -> np.ndarray:
     return np.logical_or(add, rem)
 
 
+def _settings(update_config: Path | None, reused: bool) -> str:
+    """How the run's commands were configured, for the table's heading."""
+    said = "defaults" if update_config is None else f"update with `{update_config.read_text().strip()}`"
+    return said + (", detections of an earlier run where it left them" if reused else "")
+
+
 def main() -> None:
     import torch
 
@@ -88,7 +98,10 @@ def main() -> None:
     parser.add_argument("--iterations", type=int, default=None, help="baseline training (CLI default)")
     parser.add_argument("--finetune-iterations", type=int, default=300)
     parser.add_argument("--write", type=Path, default=None)
+    parser.add_argument("--update-config", type=Path, default=None, help="UpdateConfig JSON (scar3d update)")
+    parser.add_argument("--reuse-results", action="store_true", help="keep an earlier run's detections")
     args = parser.parse_args()
+    update_args = ["--config", str(args.update_config)] if args.update_config else []
     work, scene = args.work, args.scene
     bundle_dir, build_s = dev_bundle(
         work, scene, ["--iterations", str(args.iterations)] if args.iterations else []
@@ -108,11 +121,13 @@ def main() -> None:
             for p in items:
                 shutil.copy(p, d / p.name)
         result, updated = work / name / "result", work / name / "v2"
-        shutil.rmtree(result, ignore_errors=True)
+        reuse = args.reuse_results and (result / "result.json").exists()
+        if not reuse:
+            shutil.rmtree(result, ignore_errors=True)
         shutil.rmtree(updated, ignore_errors=True)
         try:
-            detect_s = _cli("detect", bundle_dir, batch_dir, "--out", result)
-            update_s = _cli("update", bundle_dir, result, "--out", updated)
+            detect_s = 0.0 if reuse else _cli("detect", bundle_dir, batch_dir, "--out", result)
+            update_s = _cli("update", bundle_dir, result, "--out", updated, *update_args)
         except CliFailed as exc:  # a user sees the same error; the scenario is reported as failed
             rows[name] = {"failed": str(exc)}
             print(name, exc, flush=True)
@@ -143,7 +158,8 @@ def main() -> None:
         "",
         f"{time.strftime('%Y-%m-%d')}, {machine()}. `{scene.name}`: baseline by `scar3d baseline build` "
         f"({iterations} iterations{f', {build_s / 60:.0f} min' if build_s else ''}); per scenario "
-        "`scar3d detect` and `scar3d update` (defaults) on 6 of the 8 post photos, the other 2 "
+        f"`scar3d detect` and `scar3d update` ({_settings(args.update_config, args.reuse_results)}) on 6 "
+        "of the 8 post photos, the other 2 "
         f"(indices {HELD_OUT}) held out, registered against the baseline and scored; Post-on-Pre: "
         f"G_pre fine-tuned {args.finetune_iterations} steps on the 6 batch photos. Means over the "
         "scenarios (full image PSNR / SSIM, change-centric crop PSNR, unchanged-pixel PSNR):",
