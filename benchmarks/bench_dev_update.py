@@ -43,6 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENE = ROOT.parent / "shared" / "data" / "blender_dev" / "scene2"
 HELD_OUT = (3, 7)
 """Indices (in name order) of the post photos held out as test views."""
+SHORT = {"baseline": "G_pre", "ours": "ours", "post_on_pre": "Post-on-Pre"}
+"""The rows' names in the per-scenario table."""
 KINDS = ("addition", "removal")
 """The ground truth's masks per view (`gt/<stem>_<kind>.png`)."""
 
@@ -100,6 +102,7 @@ def main() -> None:
     parser.add_argument("--write", type=Path, default=None)
     parser.add_argument("--update-config", type=Path, default=None, help="UpdateConfig JSON (scar3d update)")
     parser.add_argument("--reuse-results", action="store_true", help="keep an earlier run's detections")
+    parser.add_argument("--no-post-on-pre", action="store_true", help="G_pre and ours only")
     args = parser.parse_args()
     update_args = ["--config", str(args.update_config)] if args.update_config else []
     work, scene = args.work, args.scene
@@ -138,20 +141,23 @@ def main() -> None:
         changes = [torch.from_numpy(_change(folder / "gt", Path(photo).stem)) for photo, _ in regs]
         stored = read_result(result)  # the batch as `scar3d detect` registered it
         batch = stored.views()
-        t = time.perf_counter()
-        pop = finetune(bundle.model, [v[0] for v in batch], [v[1] for v in batch], cfg.finetune)
-        pop_s = time.perf_counter() - t
         scores = {
             "baseline": score_model(bundle.model, cams, truth, changes, cfg),
             "ours": score_model(load_bundle(updated).model, cams, truth, changes, cfg),
-            "post_on_pre": score_model(pop, cams, truth, changes, cfg),
         }
+        t = time.perf_counter()
+        if not args.no_post_on_pre:
+            pop = finetune(bundle.model, [v[0] for v in batch], [v[1] for v in batch], cfg.finetune)
+            scores["post_on_pre"] = score_model(pop, cams, truth, changes, cfg)
+        pop_s = time.perf_counter() - t
         rows[name] = {"scores": scores, "test_views": len(regs), "batch_views": len(batch),
                       "objects": len(stored.doc.get("objects", [])), "detect_s": round(detect_s, 1),
                       "update_s": round(update_s, 1), "post_on_pre_s": round(pop_s, 1)}  # fmt: skip
         print(name, json.dumps(rows[name]), flush=True)
     (work / "dev_update.json").write_text(json.dumps(rows, indent=1))
     labels = {"baseline": "G_pre (no update)", "ours": "ours (`scar3d update`)", "post_on_pre": "Post-on-Pre"}
+    if args.no_post_on_pre:
+        del labels["post_on_pre"]
     lines = [
         f"<!-- {MARK}:start -->",
         "## Scene update on the path-traced dev scene (`benchmarks/bench_dev_update.py`)",
@@ -160,9 +166,14 @@ def main() -> None:
         f"({iterations} iterations{f', {build_s / 60:.0f} min' if build_s else ''}); per scenario "
         f"`scar3d detect` and `scar3d update` ({_settings(args.update_config, args.reuse_results)}) on 6 "
         "of the 8 post photos, the other 2 "
-        f"(indices {HELD_OUT}) held out, registered against the baseline and scored; Post-on-Pre: "
-        f"G_pre fine-tuned {args.finetune_iterations} steps on the 6 batch photos. Means over the "
-        "scenarios (full image PSNR / SSIM, change-centric crop PSNR, unchanged-pixel PSNR):",
+        f"(indices {HELD_OUT}) held out, registered against the baseline and scored"
+        + (
+            ""
+            if args.no_post_on_pre
+            else f"; Post-on-Pre: G_pre fine-tuned {args.finetune_iterations} steps on the 6 batch photos"
+        )
+        + ". Means over the scenarios (full image PSNR / SSIM, change-centric crop PSNR, "
+        "unchanged-pixel PSNR):",
         "",
         "| row | PSNR | SSIM | crop PSNR | unchanged-pixel PSNR |",
         "|---|---|---|---|---|",
@@ -176,7 +187,7 @@ def main() -> None:
                      f"{cell['unchanged_psnr']:.2f} |")  # fmt: skip
     lines += [
         "",
-        "| scenario | test views | objects | G_pre / ours / Post-on-Pre PSNR | crop PSNR "
+        f"| scenario | test views | objects | {' / '.join(SHORT[k] for k in labels)} PSNR | crop PSNR "
         "| s detect / update / PoP |",
         "|---|---|---|---|---|---|",
     ]
