@@ -19,7 +19,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 import scar3d_core.colmap_import  # noqa: F401 - cv2 before pycolmap
@@ -31,15 +30,11 @@ from scar3d_core.scene.camera import Camera
 from scar3d_core.scene.gaussians import GaussianModel
 from scar3d_core.scene.imageio import load_image
 from scar3d_core.sfm.model import read_sfm_model
+from scar3d_core.sfm.refine import resize
 from scar3d_core.train.baseline import TrainConfig, train_baseline
 
 KINDS = ("addition", "removal")
 """The chain's ground-truth masks per batch photo (`masks/<stem>_<kind>.png`)."""
-
-
-def _resized(image: Tensor, height: int, width: int) -> Tensor:
-    """[H, W, C] -> [height, width, C] by area averaging."""
-    return F.interpolate(image.permute(2, 0, 1)[None], size=(height, width), mode="area")[0].permute(1, 2, 0)
 
 
 def _score(model: GaussianModel, cam: Camera, photo: Tensor, scale: float, keep: Tensor | None) -> float:
@@ -48,10 +43,10 @@ def _score(model: GaussianModel, cam: Camera, photo: Tensor, scale: float, keep:
     w, h = max(1, round(cam.width * scale)), max(1, round(cam.height * scale))
     with torch.no_grad():
         image = rasterize(model, cam.scaled(w, h)).color.clamp(0, 1)
-    truth = _resized(photo, h, w)
+    truth = resize(photo, w, h)
     if keep is None:
         return psnr(image, truth)
-    return psnr(image, truth, _resized(keep[..., None].float(), h, w)[..., 0] > 0.99)
+    return psnr(image, truth, resize(keep[..., None].float(), w, h)[..., 0] > 0.99)
 
 
 def main() -> None:
