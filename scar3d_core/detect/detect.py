@@ -29,6 +29,7 @@ import torch
 from torch import Tensor
 
 from scar3d_core.detect.components import dilate, grid, in_convex_hull, label, ring
+from scar3d_core.detect.consistency import ConsistencyConfig, ObjectEvidence, object_evidence
 from scar3d_core.detect.difference import (
     DifferenceConfig,
     baseline_mask,
@@ -91,6 +92,10 @@ class DetectConfig:
     residual: ResidualVoteConfig = field(default_factory=ResidualVoteConfig)
     """Residual voting: masks from per-Gaussian residuals against the baseline photos' (`residual.py`),
     joined to the 2D difference's."""
+    consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
+    """Drop the change objects whose pixels the baseline's own photos, warped into the post views,
+    explain (`consistency.py`: a render error where the baseline's geometry is right, not a
+    change); needs the baseline's photos."""
     voting: VotingConfig = field(default_factory=VotingConfig)
     """Multi-view voting."""
     prune: PruneConfig = field(default_factory=PruneConfig)
@@ -294,6 +299,8 @@ class DetectionResult:
     objects: list[ChangeObject]
     regions: list[Region]
     seconds: dict[str, float]
+    evidence: dict[int, ObjectEvidence] = field(default_factory=dict)
+    """Per object id what the baseline's photos explain of it (`DetectConfig.consistency`; empty when off)."""
 
 
 def detect_changes(
@@ -472,6 +479,16 @@ def detect_changes(
         if cfg.recheck_views:
             objects = _drop_thinly_seen(results, objects, cfg)
     seconds["masks"] = time.perf_counter() - t0
+    evidence: dict[int, ObjectEvidence] = {}
+    if cfg.consistency.enabled and baseline_photos is not None and objects:
+        report("consistency", 0.85)
+        t0 = time.perf_counter()
+        owned = [(r.name, r.camera, p, r.owner, r.change) for r, p in zip(results, photos, strict=True)
+                 if r.owner is not None]  # fmt: skip
+        evidence = object_evidence(model, owned, baseline_photos, cfg.consistency, cfg.raster)
+        explained = {i for i, e in evidence.items() if e.drops(cfg.consistency)}
+        objects = _drop_objects(results, objects, explained)
+        seconds["consistency"] = time.perf_counter() - t0
     if segmenter is not None:
         report("validation", 0.9)
         t0 = time.perf_counter()
@@ -479,7 +496,7 @@ def detect_changes(
         validate(results, photos, segmenter, cfg.validate)
         seconds["validation"] = time.perf_counter() - t0
     report("done", 1.0)
-    return DetectionResult(results, objects, regions, seconds)
+    return DetectionResult(results, objects, regions, seconds, evidence)
 
 
 def _residual_masks(
@@ -852,6 +869,13 @@ def _drop_thinly_seen(
     pixels leave every view's masks, owners and regions."""
     cameras = {view.name: view.camera for view in results}
     dropped = {obj.id for obj in objects if _too_few_views(_box_centre(obj), obj.views, cameras, cfg)}
+    return _drop_objects(results, objects, dropped)
+
+
+def _drop_objects(
+    results: list[ViewResult], objects: list[ChangeObject], dropped: set[int]
+) -> list[ChangeObject]:
+    """`objects` without the ids in `dropped`, whose pixels leave every view's masks, owners and regions."""
     if not dropped:
         return objects
     gone = torch.tensor(sorted(dropped), dtype=torch.int64)

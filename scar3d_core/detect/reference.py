@@ -48,6 +48,10 @@ class ReferenceConfig:
     """Photos whose viewing direction differs from the post view's by more than this are not used."""
     score_stride: int = 8
     """Photos are ranked on every this-many-th pixel of the post view."""
+    in_front: bool = False
+    """A warped pixel is also valid where its point stands in front of the photo's baseline
+    surface, not only on it (the candidate depths of `ConsistencyConfig.depths`, which look for a
+    surface the baseline lacks)."""
 
 
 @dataclass
@@ -144,18 +148,29 @@ def warp(points: Tensor, valid: Tensor, camera: Camera, photo: Tensor, depth: Te
     seen_alpha = sample(alpha[..., None], "nearest")[..., 0]
     zz = z.reshape(hh, ww)
     agrees = (zz - seen_depth).abs() <= config.depth_tolerance * zz
+    if config.in_front:
+        agrees |= zz <= seen_depth * (1 + config.depth_tolerance)
     ok = valid & inside & agrees & (seen_alpha >= config.min_alpha)
     return sample(photo, "bilinear"), ok
 
 
-def reference_images(model: GaussianModel, post: Camera, depth: Tensor, alpha: Tensor,
-                     baseline: BaselinePhotos | None, config: ReferenceConfig,
-                     raster: RasterConfig | None = None) -> list[tuple[Tensor, Tensor]]:  # fmt: skip
+def reference_images(
+    model: GaussianModel,
+    post: Camera,
+    depth: Tensor,
+    alpha: Tensor,
+    baseline: BaselinePhotos | None,
+    config: ReferenceConfig,
+    raster: RasterConfig | None = None,
+    renders: dict[int, tuple[Tensor, Tensor]] | None = None,
+) -> list[tuple[Tensor, Tensor]]:
     """Warped baseline photos for one post view.
 
     Args:
         depth, alpha: [H, W] the baseline's surface depth (`surface_depth`) and alpha at `post`.
         baseline: the baseline's photos and cameras, in the bundle's frame (None: no references).
+        renders: a cache of the baseline's (surface depth, alpha) [h, w] at each photo index,
+            filled here; pass one dict to the calls of one batch so each photo renders once.
     Returns:
         up to `config.views` pairs (warped [H, W, 3], ok [H, W] bool).
     """
@@ -164,15 +179,30 @@ def reference_images(model: GaussianModel, post: Camera, depth: Tensor, alpha: T
     valid = (alpha >= config.min_alpha) & (depth > 0)
     points = backproject(post, depth.double())
     chosen = rank_references(post, points, valid, baseline.cameras, config)
-    out = []
-    for i in chosen:
-        cam, photo = baseline.cameras[i], baseline.photo(i)
-        if photo.shape[:2] != (cam.height, cam.width):
-            cam = cam.scaled(photo.shape[1], photo.shape[0])
+    return [warp(points, valid, *photo_view(model, baseline, i, raster, renders), config) for i in chosen]
+
+
+def photo_view(
+    model: GaussianModel,
+    baseline: BaselinePhotos,
+    index: int,
+    raster: RasterConfig | None = None,
+    renders: dict[int, tuple[Tensor, Tensor]] | None = None,
+) -> tuple[Camera, Tensor, Tensor, Tensor]:
+    """One baseline photo as `warp` reads it: (camera at the photo's size, photo [h, w, 3], the
+    baseline's surface depth and alpha [h, w] rendered there; kept in `renders` by index)."""
+    cam, photo = baseline.cameras[index], baseline.photo(index)
+    if photo.shape[:2] != (cam.height, cam.width):
+        cam = cam.scaled(photo.shape[1], photo.shape[0])
+    if renders is None or index not in renders:
         with torch.no_grad():
             ren = rasterize(model, cam, config=raster)
-        out.append(warp(points, valid, cam, photo, surface_depth(ren).double(), ren.alpha, config))
-    return out
+        seen = (surface_depth(ren).double(), ren.alpha)
+        if renders is not None:
+            renders[index] = seen
+    else:
+        seen = renders[index]
+    return cam, photo, seen[0], seen[1]
 
 
 @dataclass(frozen=True)
