@@ -39,7 +39,7 @@ from scar3d_core.detect.difference import (
     principal_direction,
     signed_distance,
 )
-from scar3d_core.detect.encoders import make_encoder
+from scar3d_core.detect.encoders import LocalStatsConfig, make_encoder
 from scar3d_core.detect.hull import HullConfig, hull_search
 from scar3d_core.detect.interfaces import FeatureEncoder, Segmenter
 from scar3d_core.detect.reference import (
@@ -82,6 +82,8 @@ class DetectConfig:
     """Feature encoder: 'local-stats' (no weights), 'efficientnet-lite0' or 'efficientsam-onnx'."""
     encoder_model: str | None = None
     """ONNX file of the EfficientSAM encoder (encoder 'efficientsam-onnx' and the SAM segmenter)."""
+    local_stats: LocalStatsConfig = field(default_factory=LocalStatsConfig)
+    """Settings of the 'local-stats' encoder (`encoders.py`)."""
     difference: DifferenceConfig = field(default_factory=DifferenceConfig)
     """2D signed-distance differencing."""
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
@@ -337,7 +339,7 @@ def detect_changes(
             f"unknown viewpoints_of {cfg.viewpoints_of!r}: use one of {', '.join(VIEWPOINTS_OF)}"
         )
     report = progress or (lambda stage, fraction: None)
-    enc = encoder or make_encoder(cfg.encoder, cfg.encoder_model)
+    enc = encoder or make_encoder(cfg.encoder, cfg.encoder_model, local_stats=cfg.local_stats)
     if segmenter is None:  # opened first, so a wrong name or file fails before any work
         segmenter = make_segmenter(cfg.segmenter, cfg.encoder_model, cfg.segmenter_model, cfg.color_region)
     seconds: dict[str, float] = {}

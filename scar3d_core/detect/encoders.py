@@ -35,6 +35,14 @@ class LocalStatsConfig:
     texture_weight: float = 0.0
     """Weight of the local-spread channel relative to the colour channels (0: colour only; the
     soft CPU-trained renders differ from photos in texture far more than in colour)."""
+    gamma: float = 1.0
+    """The images' encoding, stored = linear ** (1 / gamma): with gamma > 1 the downsampling and the
+    blurs average linear light (each value raised to `gamma` first, the means encoded back after),
+    as a camera further away averages a texture over its larger pixel footprint; the 3DGS render,
+    fitted to the baseline's photos, shows a texture seen closer than in those photos as that
+    average, whereas averaging the stored values of the close photo makes a high-contrast texture
+    darker (the mean of encoded values is below the encoding of the mean). 1: the stored values
+    are averaged (the behaviour until the twenty-fifth session)."""
 
 
 class LocalStatsEncoder:
@@ -49,28 +57,46 @@ class LocalStatsEncoder:
         cfg = self.config
         x = image.permute(2, 0, 1).float()
         h, w = max(1, x.shape[1] // cfg.stride), max(1, x.shape[2] // cfg.stride)
-        x = F.interpolate(x[None], size=(h, w), mode="area")[0]
-        r, g, b = x[0], x[1], x[2]
-        opponent = torch.stack([(r + g + b) / 3.0, (r - g) / SQRT2, (r + g - 2 * b) / SQRT6])
+        if cfg.gamma == 1.0:
+            x = F.interpolate(x[None], size=(h, w), mode="area")[0]
+            opponent = _opponent(x)
+            means = [gaussian_blur(opponent, sigma) for sigma in cfg.scales]
+        else:  # average linear light, then encode back
+            light = F.interpolate(x.clamp(0, 1)[None] ** cfg.gamma, size=(h, w), mode="area")[0]
+            opponent = _opponent(light ** (1 / cfg.gamma))
+            means = [
+                _opponent(gaussian_blur(light, sigma).clamp_min(0) ** (1 / cfg.gamma)) for sigma in cfg.scales
+            ]
         channels = []
-        for sigma in cfg.scales:
-            mean = gaussian_blur(opponent, sigma)
-            square = gaussian_blur(opponent[:1] ** 2, sigma)
-            spread = torch.sqrt((square - mean[:1] ** 2).clamp_min(0.0))
-            channels += [mean, cfg.texture_weight * spread] if cfg.texture_weight > 0 else [mean]
+        for sigma, mean in zip(cfg.scales, means, strict=True):
+            if cfg.texture_weight > 0:
+                square = gaussian_blur(opponent[:1] ** 2, sigma)
+                spread = torch.sqrt((square - gaussian_blur(opponent[:1], sigma) ** 2).clamp_min(0.0))
+                channels += [mean, cfg.texture_weight * spread]
+            else:
+                channels.append(mean)
         return torch.cat(channels).permute(1, 2, 0).contiguous()
+
+
+def _opponent(x: Tensor) -> Tensor:
+    """[3, H, W] RGB -> [3, H, W] intensity and two chroma axes."""
+    r, g, b = x[0], x[1], x[2]
+    return torch.stack([(r + g + b) / 3.0, (r - g) / SQRT2, (r + g - 2 * b) / SQRT6])
 
 
 ENCODERS = ("local-stats", "efficientnet-lite0", "efficientsam-onnx")
 
 
 def make_encoder(
-    name: str, model_path: str | None = None, layers: tuple[str, ...] | None = None
+    name: str,
+    model_path: str | None = None,
+    layers: tuple[str, ...] | None = None,
+    local_stats: LocalStatsConfig | None = None,
 ) -> FeatureEncoder:
-    """An encoder by name: 'local-stats' (default), 'efficientnet-lite0' (layers optional) or
-    'efficientsam-onnx' (needs `model_path`, the EfficientSAM encoder ONNX file)."""
+    """An encoder by name: 'local-stats' (default; `local_stats` its settings), 'efficientnet-lite0'
+    (layers optional) or 'efficientsam-onnx' (needs `model_path`, the EfficientSAM encoder ONNX file)."""
     if name == "local-stats":
-        return LocalStatsEncoder()
+        return LocalStatsEncoder(local_stats)
     if name == "efficientnet-lite0":
         from scar3d_core.detect.efficientnet import EfficientNetLiteEncoder
 

@@ -10,7 +10,7 @@ import torch
 from scar3d_core.detect import DetectConfig, detect_changes
 from scar3d_core.detect.components import dilate, erode, label
 from scar3d_core.detect.difference import DifferenceConfig, directional_masks, signed_distance, thresholds
-from scar3d_core.detect.encoders import LocalStatsEncoder, make_encoder
+from scar3d_core.detect.encoders import LocalStatsConfig, LocalStatsEncoder, make_encoder
 from scar3d_core.detect.interfaces import Segment
 from scar3d_core.detect.regions import cluster
 from scar3d_core.detect.validate import ColorRegionSegmenter, ValidateConfig, filter_segments, snap
@@ -205,6 +205,26 @@ def test_encoder_registry_names() -> None:
         make_encoder("nope")
     with pytest.raises(ValueError, match="needs the path"):
         make_encoder("efficientsam-onnx")
+
+
+def test_linear_light_averages_a_close_texture_to_the_colour_a_far_camera_saw() -> None:
+    gamma = 2.2
+    dark, light = 0.2, 0.8  # stored values of a fine checker (the close photo)
+    y, x = torch.meshgrid(torch.arange(64), torch.arange(64), indexing="ij")
+    close = torch.where(((x + y) % 2 == 0)[..., None], light, dark).expand(64, 64, 3).float()
+    # A far camera integrates the checker's light over its pixel: the encoding of the mean light.
+    far_value = ((dark**gamma + light**gamma) / 2) ** (1 / gamma)
+    far = torch.full((64, 64, 3), far_value)
+
+    def gap(encoder: LocalStatsEncoder) -> float:
+        return float((encoder.encode(close) - encoder.encode(far)).abs()[4:-4, 4:-4].max())
+
+    stored = gap(LocalStatsEncoder())
+    linear = gap(LocalStatsEncoder(LocalStatsConfig(gamma=gamma)))
+    assert stored > 0.08, stored  # averaging stored values makes the texture darker
+    assert linear < 1e-4, linear
+    configured = make_encoder("local-stats", local_stats=LocalStatsConfig(gamma=gamma))
+    assert isinstance(configured, LocalStatsEncoder) and configured.config.gamma == gamma
 
 
 def test_norm_projection_sees_a_change_orthogonal_to_the_principal_direction() -> None:
