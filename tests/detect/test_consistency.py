@@ -1,6 +1,5 @@
 """Change objects the baseline's photos explain (detect/consistency.py)."""
 
-import math
 from dataclasses import replace
 
 import pytest
@@ -10,9 +9,9 @@ from scar3d_core.detect import DetectConfig, detect_changes
 from scar3d_core.detect.consistency import ConsistencyConfig, explained_pixels, explained_pixels_reference
 from scar3d_core.detect.reference import BaselinePhotos
 from scar3d_core.render import rasterize
-from scar3d_core.scene.camera import look_at
 from scar3d_core.scene.gaussians import GaussianModel
 from tests.detect.test_detect import _both_states, _scene_with_object, _views
+from tests.update.test_footprint import _orbit
 
 
 def test_explained_pixels_match_the_pixel_by_pixel_reference() -> None:
@@ -57,19 +56,6 @@ def test_a_brighter_batch_is_still_explained_and_a_new_colour_is_not() -> None:
     assert float(without_gain[30:, 30:].double().mean()) < 0.5, "the light change alone must matter"
 
 
-def _photo_cameras(cam, angles_deg: tuple[float, ...]):  # type: ignore[no-untyped-def]
-    """Baseline cameras around the toy cube, like `_views` but at other angles."""
-    target = (cam.world_from_cam.double() @ torch.tensor([0.0, 0.0, 2.0, 1.0], dtype=torch.float64))[:3]
-    out = []
-    for k, a in enumerate(angles_deg):
-        angle = math.radians(a)
-        offset = torch.tensor([math.sin(angle) * 2.0, 0.1, 2.0 - math.cos(angle) * 2.0], dtype=torch.float64)
-        eye = (cam.world_from_cam.double() @ torch.cat([offset, torch.ones(1, dtype=torch.float64)]))[:3]
-        pose = look_at(eye, target, -cam.rotation.double()[1])
-        out.append(replace(cam, name=f"b{k}.png", cam_from_world=pose))
-    return out
-
-
 def _photos(model: GaussianModel, cams) -> BaselinePhotos:  # type: ignore[no-untyped-def]
     with torch.no_grad():
         return BaselinePhotos.from_pairs([(c, rasterize(model, c).color.clamp(0, 1).float()) for c in cams])
@@ -85,7 +71,7 @@ def test_a_cube_the_baseline_renders_wrong_but_its_photos_show_right_is_dropped(
     wrong = replace(obj, sh=obj.sh.flip(-1)).with_sh_degree(room.sh_degree)
     model = GaussianModel.cat([room, wrong])
     cams = _views(cam)
-    photos = _photos(scene, _photo_cameras(cam, (-20.0, -6.0, 6.0, 20.0)))
+    photos = _photos(scene, _orbit(cam, (-20.0, -6.0, 6.0, 20.0)))
     same, _ = _both_states(cams, room, scene)
     views = list(zip(cams, same, strict=True))
     plain = detect_changes(model, views, DetectConfig(), baseline_photos=photos)
@@ -105,7 +91,7 @@ def test_a_real_removal_and_a_real_addition_stay(depths: int) -> None:
     cam, room, obj = _scene_with_object()
     with_obj = GaussianModel.cat([room, obj])
     cams = _views(cam)
-    photo_cams = _photo_cameras(cam, (-20.0, -6.0, 6.0, 20.0))
+    photo_cams = _orbit(cam, (-20.0, -6.0, 6.0, 20.0))
     present, gone = _both_states(cams, room, with_obj)
     removal = detect_changes(with_obj, list(zip(cams, gone, strict=True)), consistent,
                              baseline_photos=_photos(with_obj, photo_cams))  # fmt: skip
@@ -124,7 +110,7 @@ def test_a_cube_the_baseline_renders_as_a_ghost_is_explained_by_the_depth_sweep_
     ghost = replace(obj, opacity_logits=torch.full_like(obj.opacity_logits, -4.0))  # 2% opaque splats
     model = GaussianModel.cat([room, ghost])
     cams = _views(cam)
-    photos = _photos(scene, _photo_cameras(cam, (-30.0, -18.0, 18.0, 30.0)))
+    photos = _photos(scene, _orbit(cam, (-30.0, -18.0, 18.0, 30.0)))
     same, _ = _both_states(cams, room, scene)
     cfg = DetectConfig(consistency=ConsistencyConfig(enabled=True, depths=depths))
     found = detect_changes(model, list(zip(cams, same, strict=True)), cfg, baseline_photos=photos)
