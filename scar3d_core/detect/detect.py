@@ -212,6 +212,21 @@ class DetectConfig:
     this)) (RGB distance, `difference.novelty_map`): > 0, the render shows colours there that the
     photo shows nowhere near -- an object that is gone. 'novelty+depth' adds `depth_weight` x the
     depth step as 'contrast+depth' does."""
+    direction_weights: str = "components"
+    """A voted cue's (`VOTED_DIRECTIONS`) region label is the median of its components' votes:
+    'components' (each component of every view counts once) or 'pixels' (each counts by its area;
+    a few small components on the edge of an added object cannot outvote it)."""
+    split_regions: bool = False
+    """A voted cue may split a region whose components disagree: those voting against the region's
+    label by more than `split_vote` become a second change object of the other direction (same
+    box; it deletes no Gaussians) when they hold at least `split_share` of the region's voted
+    pixels and pass `min_views`. A moved object near its old place clusters into one region over
+    both places (room0_translate2 of the twenty-fifth session's build: 1235 added and 847 removed
+    pixels in one object labelled removal)."""
+    split_vote: float = 0.3
+    """... the vote (a log ratio, `novelty_gone`) a component needs against its region's label ..."""
+    split_share: float = 0.2
+    """... and the share of the region's voted pixels those components must hold together."""
     depth_step: float = 0.03
     """'depth': a region is a removal when, in the median view, its pixels render nearer than a
     ring around them by more than this fraction of the ring's depth."""
@@ -462,11 +477,14 @@ def detect_changes(
     shares = _region_shares(model, results, regions, cfg)
     components = [label(m) for m in masks]
     photos = [photo.float() for _, photo in views]
+    splits = None
     if cfg.direction == "depth":
         _direction_by_depth(components, depths, shares, regions, cfg)
     elif cfg.direction in VOTED_DIRECTIONS:
-        _direction_by_votes(components, masks, photos, renders, depths, novelties, shares, regions, cfg)
-    objects = _masks(results, masks, components, shares, regions, cfg)
+        splits = _direction_by_votes(
+            components, masks, photos, renders, depths, novelties, shares, regions, cfg
+        )
+    objects = _masks(results, masks, components, shares, regions, cfg, splits)
     if cfg.stage == "full" and cfg.hull_additions:
         hull_points: dict[int, Tensor] = {}
         added = _hull_additions(
@@ -577,28 +595,30 @@ DEPTH_AREAS = ("component", "footprint")
 VOTED_DIRECTIONS = ("contrast", "contrast+depth", *NOVELTY_DIRECTIONS)
 """The cues that vote per mask component (`direction_vote`)."""
 VIEWPOINTS_OF = ("batch", "in-frame")
+DIRECTION_WEIGHTS = ("components", "pixels")
 
 
 def _region_areas(components: list[tuple[Tensor, int]], shares: list[Tensor], regions: list[Region],
-                  cfg: DetectConfig, area: str) -> list[list[tuple[int, Tensor]]]:  # fmt: skip
-    """Per view, the (region index, [H, W] bool area) pairs a direction cue looks at: 'component',
-    each component of M some region supports, for the region that renders most of it; 'footprint',
-    where each region's selected Gaussians render at least `mask_share` of the pixel."""
+                  cfg: DetectConfig, area: str) -> list[list[tuple[int, Tensor, int]]]:  # fmt: skip
+    """Per view, the (region index, [H, W] bool area, component number) triples a direction cue
+    looks at: 'component', each component of M some region supports, for the region that renders
+    most of it; 'footprint', where each region's selected Gaussians render at least `mask_share` of
+    the pixel (component number 0)."""
     if area not in DEPTH_AREAS:
         raise ValueError(f"unknown depth area {area!r}: use 'component' or 'footprint'")
     out = []
     for (labels, count), all_shares in zip(components, shares, strict=True):
         share = all_shares[..., : len(regions)]  # selected Gaussians of each region
         if area == "footprint":
-            areas = [(r, share[..., r] >= cfg.mask_share) for r in range(len(regions))]
+            areas = [(r, share[..., r] >= cfg.mask_share, 0) for r in range(len(regions))]
         else:
             areas = []
             for c in range(1, count + 1):
                 comp = labels == c
                 support = share[comp].mean(0)
                 if float(support.max()) >= cfg.component_support:
-                    areas.append((int(torch.argmax(support)), comp))
-        out.append([(r, comp) for r, comp in areas if bool(comp.any())])
+                    areas.append((int(torch.argmax(support)), comp, c))
+        out.append([(r, comp, c) for r, comp, c in areas if bool(comp.any())])
     return out
 
 
@@ -612,7 +632,7 @@ def _direction_by_depth(components: list[tuple[Tensor, int]], depths: list[Tenso
     for areas, depth in zip(
         _region_areas(components, shares, regions, cfg, cfg.depth_area), depths, strict=True
     ):
-        for best, comp in areas:
+        for best, comp, _ in areas:
             step = depth_step(comp, depth, cfg)
             if step is not None:
                 steps[best].append(step)
@@ -693,44 +713,88 @@ def novelty_gone(comp: Tensor, photo_novelty: Tensor, render_novelty: Tensor, fl
 def _direction_by_votes(components: list[tuple[Tensor, int]], masks: list[Tensor], photos: list[Tensor],
                         renders: list[Tensor], depths: list[Tensor],
                         novelties: list[tuple[Tensor, Tensor]] | None, shares: list[Tensor],
-                        regions: list[Region], cfg: DetectConfig) -> None:  # fmt: skip
-    """Relabel regions by the median of `direction_vote` over the region's components in every view:
-    a removed object stands out (contrast) or shows colours (novelty) in the baseline render, not in
-    the photo; an added one in the photo, not in the render."""
+                        regions: list[Region], cfg: DetectConfig) -> list[dict[int, int]]:  # fmt: skip
+    """Relabel regions by the median of `direction_vote` over the region's components in every view
+    (`direction_weights`): a removed object stands out (contrast) or shows colours (novelty) in the
+    baseline render, not in the photo; an added one in the photo, not in the render.
+
+    Returns per view {component number: region index} of the components that vote against their
+    region's label strongly enough to form its second object (`split_regions`; empty when off)."""
+    if cfg.direction_weights not in DIRECTION_WEIGHTS:
+        raise ValueError(
+            f"unknown direction_weights {cfg.direction_weights!r}: use one of {', '.join(DIRECTION_WEIGHTS)}"
+        )
+    splits: list[dict[int, int]] = [{} for _ in components]
     if not regions:
-        return
-    votes: list[list[float]] = [[] for _ in regions]
+        return splits
+    votes: list[list[tuple[int, int, float, int]]] = [[] for _ in regions]  # (view, component, vote, pixels)
     areas_per_view = _region_areas(components, shares, regions, cfg, "component")
     per_view = zip(areas_per_view, masks, photos, renders, depths, strict=True)
     for k, (areas, mask, photo, render, depth) in enumerate(per_view):
         novelty = novelties[k] if novelties is not None else None
-        for best, comp in areas:
+        for best, comp, c in areas:
             gone = direction_vote(comp, mask, photo, render, depth, cfg, novelty)
             if gone is not None:
-                votes[best].append(gone)
-    for region, values in zip(regions, votes, strict=True):
-        if values:
-            region.label = REMOVAL if float(torch.tensor(values).median()) > 0 else ADDITION
+                votes[best].append((k, c, gone, int(comp.sum())))
+    for r, (region, entries) in enumerate(zip(regions, votes, strict=True)):
+        if not entries:
+            continue
+        weights = [float(px) if cfg.direction_weights == "pixels" else 1.0 for *_, px in entries]
+        region.label = REMOVAL if weighted_median([e[2] for e in entries], weights) > 0 else ADDITION
+        if not cfg.split_regions:
+            continue
+        sign = 1.0 if region.label == REMOVAL else -1.0
+        against = [(k, c, px) for k, c, vote, px in entries if sign * vote < -cfg.split_vote]
+        if sum(px for *_, px in against) >= cfg.split_share * sum(px for *_, px in entries) and against:
+            for k, c, _ in against:
+                splits[k][c] = r
+    return splits
+
+
+def weighted_median(values: list[float], weights: list[float]) -> float:
+    """The lower weighted median of `values` (non-negative `weights`, same length, not all 0); with
+    equal weights, `torch.median`'s lower median."""
+    order = sorted(range(len(values)), key=lambda i: values[i])
+    half, total = sum(weights) / 2, 0.0
+    for i in order:
+        total += weights[i]
+        if total >= half:
+            return values[i]
+    return values[order[-1]]
 
 
 def _masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
-           shares: list[Tensor], regions: list[Region], cfg: DetectConfig) -> list[ChangeObject]:  # fmt: skip
+           shares: list[Tensor], regions: list[Region], cfg: DetectConfig,
+           splits: list[dict[int, int]] | None = None) -> list[ChangeObject]:  # fmt: skip
     """Fill every view's addition/removal masks from the regions; returns the change objects.
 
     A region that owns pixels in fewer than `cfg.min_views` views (when the batch has that many) is
     dropped and the masks are filled again without it: a change is seen from several viewpoints,
-    a render artefact from one."""
+    a render artefact from one. `splits` (per view {component number: region index},
+    `_direction_by_votes`) gives those components to a second object of the region, of the other
+    direction; one that fails the same test, or leaves its region failing it, gives them back."""
     n_regions = len(regions)
     active = list(range(n_regions))
+    split_of = sorted({r for view in splits or [] for r in view.values()})
+    first_id = max((r.id for r in regions), default=-1) + 1
+    twins = {r: first_id + j for j, r in enumerate(split_of)}  # region index -> its second object's id
     cameras = {view.name: view.camera for view in results}
     while True:
-        objects, seen = _fill_masks(results, masks, components, shares, regions, active, cfg)
+        twins = {r: i for r, i in twins.items() if r in active}
+        objects, seen = _fill_masks(results, masks, components, shares, regions, active, cfg, splits, twins)
         weak = [
             r for r in active if _too_few_views(_box_centre(regions[r]), seen[regions[r].id], cameras, cfg)
         ]
-        if not weak:
+        weak_twins = [
+            r for r, i in twins.items() if _too_few_views(_box_centre(regions[r]), seen[i], cameras, cfg)
+        ]
+        if not weak and not weak_twins:
             return objects
+        if any(r in twins for r in weak):  # a region its second object left too thin: undo the split first
+            twins = {r: i for r, i in twins.items() if r not in weak}
+            continue
         active = [r for r in active if r not in weak]
+        twins = {r: i for r, i in twins.items() if r not in weak_twins}
 
 
 def _box_centre(region: Region | ChangeObject) -> Tensor:
@@ -791,15 +855,21 @@ def _in_frame(camera: Camera, point: Tensor) -> bool:
 
 
 def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list[tuple[Tensor, int]],
-                shares: list[Tensor], all_regions: list[Region], active: list[int],
-                cfg: DetectConfig) -> tuple[list[ChangeObject], dict[int, list[str]]]:  # fmt: skip
-    """One pass of `_masks` with the regions `active` (indices into `all_regions`)."""
+                shares: list[Tensor], all_regions: list[Region], active: list[int], cfg: DetectConfig,
+                splits: list[dict[int, int]] | None = None, twins: dict[int, int] | None = None
+                ) -> tuple[list[ChangeObject], dict[int, list[str]]]:  # fmt: skip
+    """One pass of `_masks` with the regions `active` (indices into `all_regions`) and the second
+    objects `twins` (region index -> object id) of the active ones."""
     regions = [all_regions[r] for r in active]
+    twins = {r: i for r, i in (twins or {}).items() if r in active}
+    twin_slot = {r: len(regions) + j for j, r in enumerate(twins)}  # owner value of each second object
+    twin_label = {r: ADDITION if all_regions[r].label == REMOVAL else REMOVAL for r in twins}
     # Channel r: region r's Gaussians (kept ones for removals, all selected for additions).
     n_regions = len(all_regions)
     channels = [n_regions + r if all_regions[r].label == REMOVAL else r for r in active]
-    seen: dict[int, list[str]] = {r.id: [] for r in regions}
-    for view, mask, (labels, count), all_shares in zip(results, masks, components, shares, strict=True):
+    seen: dict[int, list[str]] = {r.id: [] for r in regions} | {i: [] for i in twins.values()}
+    views = zip(results, masks, components, shares, splits or [{}] * len(results), strict=True)
+    for view, mask, (labels, count), all_shares, split in views:
         share = all_shares[..., channels]  # [H, W, len(active)]
         view.regions = []
         addition, removal = torch.zeros_like(mask), torch.zeros_like(mask)
@@ -808,28 +878,43 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
             comp = labels == c
             support = share[comp].mean(0)
             best = int(torch.argmax(support))
-            if float(support[best]) >= cfg.component_support:
+            if float(support[best]) < cfg.component_support:
+                continue
+            if split.get(c) in twins:  # voted against its region: the region's second object
+                r = split[c]
+                (removal if twin_label[r] == REMOVAL else addition)[comp] = True
+                owner[comp] = twin_slot[r]
+            else:
                 (removal if regions[best].label == REMOVAL else addition)[comp] = True
                 owner[comp] = best
+        # A second object's pixels keep its label: no footprint within `removal_margin` of them.
+        twin_area = dilate(owner >= len(regions), cfg.removal_margin)
         for r, region in enumerate(regions):  # removal footprints complete what M missed
             if region.label == REMOVAL:
-                footprint = share[..., r] >= cfg.mask_share
+                footprint = (share[..., r] >= cfg.mask_share) & ~twin_area
                 if cfg.footprint_reach >= 0:
                     footprint &= dilate(owner == r, cfg.footprint_reach)
                 removal |= footprint
                 owner[footprint & (owner < 0)] = r
         view.removal = removal
         view.addition = addition & ~dilate(removal, cfg.removal_margin)
-        ids = torch.tensor([region.id for region in regions] + [-1], dtype=torch.int64)
+        ids = torch.tensor([region.id for region in regions] + list(twins.values()) + [-1], dtype=torch.int64)
         view.owner = torch.where(view.change, ids[owner], -1)
-        for r, region in enumerate(regions):
-            px = int((owner == r).sum())
+        entries = [(r, region.id, region.label) for r, region in enumerate(regions)]
+        entries += [(twin_slot[r], i, twin_label[r]) for r, i in twins.items()]
+        for slot, oid, kind in entries:
+            px = int((owner == slot).sum())
             if px:
-                seen[region.id].append(view.name)
-                view.regions.append({"object": region.id, "label": region.label, "pixels": px})
+                seen[oid].append(view.name)
+                view.regions.append({"object": oid, "label": kind, "pixels": px})
     objects = [ChangeObject(r.id, r.label, r.box_min, r.box_max, r.retention,
                             len(r.kept) if r.label == REMOVAL else len(r.members), seen[r.id])
                for r in regions if seen[r.id]]  # fmt: skip
+    for r, i in twins.items():  # deletes no Gaussians (not among the regions): its pixels are refitted
+        region = all_regions[r]
+        if seen[i]:
+            objects.append(ChangeObject(i, twin_label[r], region.box_min, region.box_max, region.retention, 0,
+                                        seen[i]))  # fmt: skip
     return objects, seen
 
 

@@ -543,6 +543,89 @@ def test_footprint_reach_limits_what_a_removal_footprint_completes(reach: int, f
     assert sorted(o.id for o in objects) == ([0, 1] if far_kept else [0])
 
 
+def test_a_split_region_gives_its_dissenting_component_to_a_second_object_of_the_other_direction() -> None:
+    """`DetectConfig.split_regions` in `_fill_masks`: region 0 (a removal) supports both components of
+    M and its footprint covers both; the second one voted addition (`splits`), so it goes to the
+    region's second object (id 7) as an addition, which the removal footprint does not take back
+    and which deletes no Gaussians. Without the split both are the region's removal."""
+    from scar3d_core.detect.detect import ViewResult, _fill_masks
+    from scar3d_core.detect.regions import Region
+
+    h = w = 20
+    mask = torch.zeros(h, w, dtype=torch.bool)
+    mask[2:6, 2:6] = True  # component 1
+    mask[12:16, 12:16] = True  # component 2
+    shares = torch.zeros(h, w, 2)  # channels: region 0's selected (0) and kept (1) Gaussians
+    shares[1:17, 1:17, :] = 0.9
+    regions = [Region(0, "removal", torch.arange(5), torch.arange(3), 0.6, [0.0] * 3, [1.0] * 3)]
+    empty = torch.zeros(h, w, dtype=torch.bool)
+    view = ViewResult("v", default_camera(w, h), empty, empty, empty, empty, torch.zeros(h, w, 3))
+    labels = label(mask)
+    second = labels[0][12, 12].item()
+    objects, seen = _fill_masks([view], [mask], [labels], [shares], regions, [0], DetectConfig(),
+                                [{second: 0}], {0: 7})  # fmt: skip
+    assert bool(view.removal[2:6, 2:6].all()) and not bool(view.removal[12:16, 12:16].any())
+    assert bool(view.addition[12:16, 12:16].all()) and int(view.addition.sum()) == 16
+    assert bool(view.removal[1, 1])  # the footprint still completes the removal elsewhere
+    assert view.owner is not None and int(view.owner[13, 13]) == 7 and int(view.owner[3, 3]) == 0
+    assert [(o.id, o.label, o.gaussians) for o in objects] == [(0, "removal", 3), (7, "addition", 0)]
+    assert seen == {0: ["v"], 7: ["v"]}
+    assert sorted((e["object"], e["label"]) for e in view.regions) == [(0, "removal"), (7, "addition")]
+    objects, _ = _fill_masks([view], [mask], [labels], [shares], regions, [0], DetectConfig())
+    assert [o.id for o in objects] == [0] and bool(view.removal[12:16, 12:16].all())
+    assert not bool(view.addition.any())
+
+
+def test_weighted_median_is_torch_median_with_equal_weights_and_follows_the_weights() -> None:
+    from scar3d_core.detect.detect import weighted_median
+
+    gen = torch.Generator().manual_seed(3)
+    for n in (1, 2, 5, 8):
+        values = torch.randn(n, generator=gen, dtype=torch.float64)
+        assert weighted_median(values.tolist(), [1.0] * n) == float(values.median())
+    assert weighted_median([3.0, -1.0, -2.0], [1.0, 1.0, 1.0]) == -1.0
+    assert weighted_median([3.0, -1.0, -2.0], [10.0, 1.0, 1.0]) == 3.0
+
+
+@pytest.mark.parametrize(
+    ("weights", "split", "label_", "flagged"),
+    [("components", False, "removal", {}), ("pixels", False, "addition", {}),
+     ("pixels", True, "addition", {1: 0, 2: 0}), ("components", True, "removal", {3: 0})],
+)  # fmt: skip
+def test_direction_votes_weigh_components_or_pixels_and_flag_the_dissenting_ones(
+    weights: str, split: bool, label_: str, flagged: dict[int, int]
+) -> None:
+    """`_direction_by_votes` with the novelty cue: two small components of region 0 show the
+    render's colours (removal votes), one large one the photo's (an addition vote). Counted per
+    component the region is a removal, per pixel an addition; `split_regions` flags the components
+    that vote against the label when they hold `split_share` of its pixels (the large one does: 64
+    of 72; the two small ones do too: 8 of 72 > 0.1)."""
+    from scar3d_core.detect.detect import _direction_by_votes
+    from scar3d_core.detect.regions import Region
+
+    h = w = 20
+    mask = torch.zeros(h, w, dtype=torch.bool)
+    mask[1:3, 1:3] = True  # component 1: 4 px
+    mask[1:3, 16:18] = True  # component 2: 4 px
+    mask[10:18, 6:14] = True  # component 3: 64 px
+    photo_novelty, render_novelty = torch.zeros(h, w), torch.zeros(h, w)
+    render_novelty[:5] = 1.0  # the small ones: the render's colours are gone
+    photo_novelty[8:] = 1.0  # the large one: the photo's colours are new
+    shares = torch.zeros(h, w, 2)
+    shares[..., 0] = 0.9
+    regions = [Region(0, "addition", torch.arange(5), torch.arange(3), 0.6, [0.0] * 3, [1.0] * 3)]
+    labels = label(mask)
+    assert [int((labels[0] == c).sum()) for c in (1, 2, 3)] == [4, 4, 64]
+    cfg = replace(DetectConfig(), direction_weights=weights, split_regions=split, split_share=0.1)
+    image, depth = torch.zeros(h, w, 3), torch.ones(h, w, dtype=torch.float64)
+    splits = _direction_by_votes([labels], [mask], [image], [image], [depth],
+                                 [(photo_novelty, render_novelty)], [shares], regions, cfg)  # fmt: skip
+    assert regions[0].label == label_ and splits == [flagged]
+    with pytest.raises(ValueError, match="direction_weights"):
+        _direction_by_votes([labels], [mask], [image], [image], [depth], [(photo_novelty, render_novelty)],
+                            [shares], regions, replace(cfg, direction_weights="area"))  # fmt: skip
+
+
 def test_refinement_cuts_the_toy_masks_to_where_photo_and_render_differ() -> None:
     """`DetectConfig.refine`: on the toy removal and addition the refined masks are the unrefined
     ones cut to `differing_pixels`, at least as precise against the object's footprint, the
