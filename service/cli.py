@@ -128,9 +128,13 @@ def worker(
 
     from service.db.migrate import MigrationError, check_current
     from service.jobs.celery_app import make_celery, start_sweeper
+    from service.jobs.runner import job_thread_count
 
     configure_logging()
     settings = _settings()
+    threads = job_thread_count(settings, concurrency)  # the cores shared by `concurrency` jobs
+    if threads is not None:
+        settings = settings.model_copy(update={"job_threads": threads})
     try:
         check_current(settings.resolved_database_url)
     except MigrationError as exc:

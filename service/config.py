@@ -59,6 +59,11 @@ class Settings(BaseSettings):
     again (the message was lost, e.g. with a broker restart without persistence)."""
     workers: int = Field(default=1, ge=0)
     """Jobs run at once by the embedded pool (0: accept jobs but run none, e.g. on an API-only replica)."""
+    job_threads: int = Field(default=0, ge=0)
+    """Threads a job process gives torch and numba (0: this machine's cores divided by the jobs run
+    at once -- `workers`, or `scar3d worker --concurrency` -- and never more than the process
+    started with, so OMP_NUM_THREADS / NUMBA_NUM_THREADS still cap it). Jobs at two threads each on
+    cores the other jobs keep busy render 1.9x slower than at one (docs/benchmarks.md "Threads")."""
     poll_interval_s: float = Field(default=0.5, gt=0)
     """How often the pool looks for queued jobs and checks running ones."""
     max_attempts: int = Field(default=3, ge=1)

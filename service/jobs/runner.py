@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import shutil
 import tempfile
 import threading
@@ -117,8 +118,31 @@ class _Reporter:
                 log.warning(log_event("heartbeat_failed", job=self.claim.public_id))
 
 
-def run_claim(settings: Settings, claim: Claim) -> None:
-    """Run one claimed attempt to its end: succeeded (maybe with a new version), failed or cancelled."""
+def job_thread_count(settings: Settings, jobs_at_once: int) -> int | None:
+    """The threads a job process should use (`Settings.job_threads`), None to keep what it has."""
+    if settings.job_threads > 0:
+        return settings.job_threads
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    share = max(1, cores // max(1, jobs_at_once))
+    return share if share < cores else None
+
+
+def limit_threads(threads: int | None) -> None:
+    """Give torch and numba `threads` threads, never more than the process started with (None: keep)."""
+    if threads is None:
+        return
+    import numba
+    import torch
+
+    torch.set_num_threads(max(1, min(threads, torch.get_num_threads())))
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
+
+
+def run_claim(settings: Settings, claim: Claim, jobs_at_once: int | None = None) -> None:
+    """Run one claimed attempt to its end: succeeded (maybe with a new version), failed or cancelled.
+    `jobs_at_once`: how many jobs this machine's pool runs at once (default `settings.workers`),
+    for the job's threads (`job_thread_count`)."""
+    limit_threads(job_thread_count(settings, settings.workers if jobs_at_once is None else jobs_at_once))
     engine = make_engine(settings.resolved_database_url)
     factory = make_sessionmaker(engine)
     storage = settings.storage()

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import subprocess
+import sys
 import threading
 from http.server import BaseHTTPRequestHandler, HTTPServer
 from pathlib import Path
@@ -345,3 +348,31 @@ def test_a_forked_pool_child_does_not_wait_on_a_lock_the_sweeper_held(mode: str,
     out = subprocess.run([sys.executable, "-c", FORK_SCRIPT, mode, timeout], capture_output=True, text=True,
                          timeout=120, check=True)  # fmt: skip
     assert out.stdout.strip() == expected, out.stderr[-2000:]
+
+
+THREADS_CHILD = """
+import json, os, sys
+os.sched_setaffinity(0, range(min(2, os.cpu_count())))  # two cores, whatever the machine has
+import numba, torch
+from service.config import Settings
+from service.jobs.runner import job_thread_count, limit_threads
+out = {}
+for name, workers, threads in [("one job", 1, 0), ("two jobs", 2, 0), ("set", 1, 1)]:
+    torch.set_num_threads(2)
+    numba.set_num_threads(2)
+    limit_threads(job_thread_count(Settings(workers=workers, job_threads=threads), workers))
+    out[name] = [torch.get_num_threads(), numba.get_num_threads()]
+print(json.dumps(out))
+"""
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or (os.cpu_count() or 1) < 2, reason="needs 2 cores")
+def test_job_processes_share_the_cores_among_the_jobs_run_at_once() -> None:
+    """`Settings.job_threads` 0: one job on two cores keeps both threads, two jobs get one each;
+    a set value is used as it is. In a child started with two threads (make test runs one)."""
+    env = {**os.environ, "OMP_NUM_THREADS": "2", "NUMBA_NUM_THREADS": "2", "PYTHONPATH": str(ROOT)}
+    done = subprocess.run([sys.executable, "-c", THREADS_CHILD], env=env, cwd=ROOT, capture_output=True,
+                          text=True, timeout=300)  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    counts = json.loads(done.stdout.strip().splitlines()[-1])
+    assert counts == {"one job": [2, 2], "two jobs": [1, 1], "set": [1, 1]}
