@@ -215,14 +215,16 @@ class DetectConfig:
     direction_weights: str = "components"
     """A voted cue's (`VOTED_DIRECTIONS`) region label is the median of its components' votes:
     'components' (each component of every view counts once) or 'pixels' (each counts by its area;
-    a few small components on the edge of an added object cannot outvote it)."""
+    a few small components on the edge of an added object cannot outvote it). Twenty-sixth
+    session, same registrations: no object's label changed, room0_insert1 F1 0.654 -> 0.625
+    (docs/detection.md "Direction on a fifth build")."""
     split_regions: bool = False
     """A voted cue may split a region whose components disagree: those voting against the region's
     label by more than `split_vote` become a second change object of the other direction (same
     box; it deletes no Gaussians) when they hold at least `split_share` of the region's voted
     pixels and pass `min_views`. A moved object near its old place clusters into one region over
     both places (room0_translate2 of the twenty-fifth session's build: 1235 added and 847 removed
-    pixels in one object labelled removal)."""
+    pixels in one object labelled removal). On the twenty-sixth session's build it never fired."""
     split_vote: float = 0.3
     """... the vote (a log ratio, `novelty_gone`) a component needs against its region's label ..."""
     split_share: float = 0.2
