@@ -9,11 +9,9 @@ PYTEST_ARGS ?=
 # a server; each test file runs in one process, so a file's servers and imports are set up once.
 # Files go out in collection order (not fewest-tests-last), so the long service files start early.
 PYTEST_WORKERS ?= 2
-# Threads per test process (torch's OpenMP, numba's prange, MKL). The two workers, the servers they
-# start and those servers' job processes share the two cores; at two threads each the parallel
-# kernels wait on each other: the job-running tests took 2-5x longer (test_faults' retry test
-# 219 s against 86 s, docs/benchmarks.md). tests/render/test_threads.py runs the kernels with two.
-PYTEST_THREADS ?= 1
+# The servers the tests start, and their job processes, run at one thread (tests/service/conftest.py
+# SERVER_THREADS): beside two pytest workers on two cores, two threads each made the job-running
+# tests 2-5x slower (docs/benchmarks.md "Threads").
 
 .PHONY: venv browser test lint typecheck pytest demo bench clean
 
@@ -42,8 +40,7 @@ browser:
 		{ echo "the browser test needs Chromium at $(CHROMIUM): install Debian's chromium or set CHROMIUM=/path"; exit 1; }
 
 pytest: $(STAMP) browser
-	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) OMP_NUM_THREADS=$(PYTEST_THREADS) NUMBA_NUM_THREADS=$(PYTEST_THREADS) \
-		MKL_NUM_THREADS=$(PYTEST_THREADS) $(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
+	SCAR3D_TEST_CHROMIUM=$(CHROMIUM) $(BIN)/pytest -n $(PYTEST_WORKERS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 test: lint typecheck pytest
 

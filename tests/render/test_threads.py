@@ -1,8 +1,7 @@
-"""The parallel kernels with more than one thread. `make test` runs pytest with one thread per
-process (OMP_NUM_THREADS, NUMBA_NUM_THREADS: two pytest workers, their servers and job processes
-share two cores), so the render kernels' `prange` loops would otherwise only ever run serially in
-the tests; here a child process renders and differentiates with two threads and its output must
-match the slow reference renderer."""
+"""The parallel kernels with more than one thread, whatever threads the test process has (the
+test servers and their job processes run at one, tests/service/conftest.py `SERVER_THREADS`): a
+child process renders and differentiates with two threads and its output must match the slow
+reference renderer."""
 
 from __future__ import annotations
 

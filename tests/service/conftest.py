@@ -55,6 +55,12 @@ def database_url(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPa
         yield from _postgres_database()
 
 
+SERVER_THREADS = {"OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+"""The servers the tests start and their job processes run at one thread each: beside two pytest
+workers on two cores, two threads per job made the job-running tests 2-5x slower
+(docs/benchmarks.md "Threads"); tests/render/test_threads.py runs the kernels at two threads."""
+
+
 class Server(ServerProcess):
     """`scar3d serve` on a test database with the small pipeline settings."""
 
@@ -69,6 +75,7 @@ class Server(ServerProcess):
             "SCAR3D_POLL_INTERVAL_S": "0.2",
             "SCAR3D_HEARTBEAT_S": "1",
             "SCAR3D_MAX_UPLOAD_BYTES": str(48 * 1024 * 1024),
+            **SERVER_THREADS,
             **(extra_env or {}),
         }
         super().__init__(root, env)

@@ -19,6 +19,7 @@ import pytest
 from tests.conftest import SyntheticSite
 from tests.service.conftest import (
     ADMIN_KEY,
+    SERVER_THREADS,
     SMALL_PIPELINE,
     Server,
     _postgres_database,
@@ -88,7 +89,7 @@ def cluster(tmp_path: Path) -> Iterator[tuple[Server, list[Worker]]]:
         api.start()  # migrates the new database
         config = tmp_path / "pipeline.json"
         config.write_text(json.dumps(SMALL_PIPELINE))
-        worker_env = {**env, "SCAR3D_DATABASE_URL": url, "SCAR3D_ADMIN_KEY": ADMIN_KEY,
+        worker_env = {**env, **SERVER_THREADS, "SCAR3D_DATABASE_URL": url, "SCAR3D_ADMIN_KEY": ADMIN_KEY,
                       "SCAR3D_PIPELINE_CONFIG": str(config)}  # fmt: skip
         for i in range(2):
             workers.append(Worker(tmp_path, worker_env, f"worker{i}"))
