@@ -138,11 +138,11 @@ def limit_threads(threads: int | None) -> None:
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
 
 
-def run_claim(settings: Settings, claim: Claim, jobs_at_once: int | None = None) -> None:
+def run_claim(settings: Settings, claim: Claim) -> None:
     """Run one claimed attempt to its end: succeeded (maybe with a new version), failed or cancelled.
-    `jobs_at_once`: how many jobs this machine's pool runs at once (default `settings.workers`),
-    for the job's threads (`job_thread_count`)."""
-    limit_threads(job_thread_count(settings, settings.workers if jobs_at_once is None else jobs_at_once))
+    The job's threads: `job_thread_count` for the embedded pool's `workers` (`scar3d worker` sets
+    `job_threads` from its concurrency)."""
+    limit_threads(job_thread_count(settings, settings.workers))
     engine = make_engine(settings.resolved_database_url)
     factory = make_sessionmaker(engine)
     storage = settings.storage()
