@@ -861,9 +861,9 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
                 splits: list[dict[int, int]] | None = None, twins: dict[int, int] | None = None
                 ) -> tuple[list[ChangeObject], dict[int, list[str]]]:  # fmt: skip
     """One pass of `_masks` with the regions `active` (indices into `all_regions`) and the second
-    objects `twins` (region index -> object id) of the active ones."""
+    objects `twins` (region index -> object id; active regions only)."""
     regions = [all_regions[r] for r in active]
-    twins = {r: i for r, i in (twins or {}).items() if r in active}
+    twins = twins or {}
     twin_slot = {r: len(regions) + j for j, r in enumerate(twins)}  # owner value of each second object
     twin_label = {r: ADDITION if all_regions[r].label == REMOVAL else REMOVAL for r in twins}
     # Channel r: region r's Gaussians (kept ones for removals, all selected for additions).
@@ -890,10 +890,12 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
                 (removal if regions[best].label == REMOVAL else addition)[comp] = True
                 owner[comp] = best
         # A second object's pixels keep its label: no footprint within `removal_margin` of them.
-        twin_area = dilate(owner >= len(regions), cfg.removal_margin)
+        twin_area = dilate(owner >= len(regions), cfg.removal_margin) if twins else None
         for r, region in enumerate(regions):  # removal footprints complete what M missed
             if region.label == REMOVAL:
-                footprint = (share[..., r] >= cfg.mask_share) & ~twin_area
+                footprint = share[..., r] >= cfg.mask_share
+                if twin_area is not None:
+                    footprint &= ~twin_area
                 if cfg.footprint_reach >= 0:
                     footprint &= dilate(owner == r, cfg.footprint_reach)
                 removal |= footprint
