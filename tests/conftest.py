@@ -27,6 +27,7 @@ def synthetic_site(tmp_path_factory: pytest.TempPathFactory) -> SyntheticSite:
     a short baseline is not found, docs/detection.md)."""
     from scar3d_core.pipeline import BaselineConfig, build_baseline
     from scar3d_core.scene.bundle import load_bundle
+    from scar3d_core.sfm.reconstruct import SfmConfig
     from scar3d_core.synthetic import ScenarioConfig, generate_scenario, load_scene
     from scar3d_core.synthetic.cameras import CameraConfig
     from scar3d_core.train import TrainConfig
@@ -46,7 +47,13 @@ def synthetic_site(tmp_path_factory: pytest.TempPathFactory) -> SyntheticSite:
             config = replace(ScenarioConfig(layout_seed=1, change="remove", objects=1), cameras=cameras)
             scene = load_scene(generate_scenario(root / "scene", config))
             train = TrainConfig(iterations=150, max_gaussians=30_000, densify_from=50, densify_every=50)
-            build_baseline(scene.root / "pre" / "images", root / "bundle", BaselineConfig(train=train))
+            # One SfM thread: pycolmap's threaded matching and mapping give a different model on
+            # each run, and some of those baselines show a false change to the tests that use this
+            # site. Training is the same at any thread count, so the whole build is reproducible.
+            sfm = SfmConfig(num_threads=1)
+            build_baseline(
+                scene.root / "pre" / "images", root / "bundle", BaselineConfig(sfm=sfm, train=train)
+            )
     scene = load_scene(root / "scene")
     pre = sorted((scene.root / "pre" / "images").iterdir())
     post = sorted((scene.root / "post" / "images").iterdir())

@@ -102,7 +102,8 @@ class SfmConfig:
     """If no attempt reaches the target, continue mapping from the best model with these looser
     registration settings (None: keep the best model as it is)."""
     num_threads: int = -1
-    """Threads for pycolmap (-1: all cores)."""
+    """Threads for pycolmap (-1: all cores). Threaded matching and mapping give a slightly
+    different model on each run; 1 gives the same model every time (slower)."""
     seed: int = 0
     """Random seed of the mapper."""
 

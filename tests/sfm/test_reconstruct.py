@@ -3,6 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 from PIL import Image
 
 from scar3d_core.colmap_import import pycolmap
@@ -86,6 +87,24 @@ def test_sequential_pairing_registers_a_walk(tmp_path: Path) -> None:
     assert len(keypoints) == len(sfm.attempts) >= 2
     for other in keypoints[1:]:
         assert all(np.array_equal(a, b) for a, b in zip(keypoints[0], other, strict=True))
+
+
+@pytest.mark.slow
+def test_one_thread_gives_the_same_model_on_every_run(tmp_path: Path) -> None:
+    """pycolmap's threaded matching and mapping give a slightly different model on each run (seen
+    on the tests' shared site); at `num_threads=1` two runs agree to the bit."""
+    config = replace(
+        ScenarioConfig(layout_seed=1), cameras=CameraConfig(pre_views=12, post_views=1, test_views=0)
+    )
+    scene = load_scene(generate_scenario(tmp_path / "scene", config))
+    sfm = SfmConfig(domain_size_pooling=False, num_threads=1)  # plain SIFT: faster to extract
+    runs = [reconstruct(scene.root / "pre" / "images", tmp_path / f"sfm{i}", sfm) for i in range(2)]
+    models = [read_sfm_model(r.model_dir) for r in runs]
+    assert runs[0].fraction >= 0.95, runs[0].history
+    assert [c.name for c in models[0].cameras] == [c.name for c in models[1].cameras]
+    for a, b in zip(models[0].cameras, models[1].cameras, strict=True):
+        assert np.array_equal(a.cam_from_world.numpy(), b.cam_from_world.numpy()), a.name
+    assert torch.equal(models[0].points, models[1].points)
 
 
 def test_bad_inputs_are_clear_errors(tmp_path: Path) -> None:
