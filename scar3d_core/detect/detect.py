@@ -362,18 +362,19 @@ def detect_changes(
     seconds: dict[str, float] = {}
     t0 = time.perf_counter()
     renders, depths, surfaces, features, ref_features = [], [], [], [], []
+    photo_renders: dict[int, tuple[Tensor, Tensor]] = {}  # each baseline photo rendered once per batch
     for k, (cam, photo) in enumerate(views):
         report(f"render and encode {cam.name}", 0.4 * k / max(len(views), 1))
         with torch.no_grad():
             out = rasterize(model, cam, config=cfg.raster)
         ren = out.color.clamp(0, 1).float()
         renders.append(ren)
-        depths.append((surface_depth(out) if cfg.median_depth else out.depth).double())
-        if cfg.support.enabled:  # the support test reads the surface depth (`depths` may be the expected one)
-            surfaces.append((depths[-1] if cfg.median_depth else surface_depth(out).double(), out.alpha))
+        surface = surface_depth(out)
+        surfaces.append((surface, out.alpha))  # the warps and the support test read the surface depth
+        depths.append((surface if cfg.median_depth else out.depth).double())
         features.append((enc.encode(ren), enc.encode(photo.float())))
-        refs = reference_images(model, cam, surface_depth(out), out.alpha, baseline_photos, cfg.reference,
-                                cfg.raster)  # fmt: skip
+        refs = reference_images(model, cam, surface, out.alpha, baseline_photos, cfg.reference, cfg.raster,
+                                photo_renders)  # fmt: skip
         ref_features.append([enc.encode(torch.where(ok[..., None], warped, ren)) for warped, ok in refs])
     seconds["render_encode"] = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -426,14 +427,16 @@ def detect_changes(
     if cfg.residual.enabled and change_masks is None and baseline_photos is not None and voted:
         report("residual voting", 0.45)
         t0 = time.perf_counter()
-        extra = _residual_masks(model, views, features, baseline_photos, enc, cfg)
+        extra = _residual_masks(model, views, features, renders, surfaces, baseline_photos, enc, cfg,
+                                photo_renders)  # fmt: skip
         masks = [m | e for m, e in zip(masks, extra, strict=True)]
         seconds["residual"] = time.perf_counter() - t0
     if cfg.support.enabled and change_masks is None and baseline_photos is not None and voted:
         report("support", 0.48)
         t0 = time.perf_counter()
         counter = SupportCounter(model, baseline_photos, cfg.reference, cfg.support, cfg.raster)
-        seen = [counter.supported(cam, dep, a) for (cam, _), (dep, a) in zip(views, surfaces, strict=True)]
+        seen = [counter.supported(cam, dep.double(), a)
+                for (cam, _), (dep, a) in zip(views, surfaces, strict=True)]  # fmt: skip
         masks = [m & ok for m, ok in zip(masks, seen, strict=True)]
         if lows:  # the relaxed masks too
             lows = [low & ok for low, ok in zip(lows, seen, strict=True)]
@@ -525,22 +528,25 @@ def _residual_masks(
     model: GaussianModel,
     views: list[tuple[Camera, Tensor]],
     features: list[tuple[Tensor, Tensor]],
+    renders: list[Tensor],
+    surfaces: list[tuple[Tensor, Tensor]],
     photos: BaselinePhotos,
     enc: FeatureEncoder,
     cfg: DetectConfig,
+    photo_renders: dict[int, tuple[Tensor, Tensor]],
 ) -> list[Tensor]:
-    """Residual voting (`residual.py`): per post view [H, W] bool."""
+    """Residual voting (`residual.py`): per post view [H, W] bool. `renders`: the baseline's render
+    [H, W, 3] of each view, `surfaces`: its surface depth and alpha [H, W]; `photo_renders`: the
+    batch's cache of the baseline photos' renders (`reference_images`)."""
     rc = cfg.residual
     cams = [cam for cam, _ in views]
     post = []
-    for cam, (f_ren, f_post) in zip(cams, features, strict=True):
+    per_view = zip(cams, features, renders, surfaces, strict=True)
+    for cam, (f_ren, f_post), ren, (surface, alpha) in per_view:
         residual = residual_map(f_ren, f_post, cam.height, cam.width)
         if rc.references > 0:
-            with torch.no_grad():
-                out = rasterize(model, cam, config=cfg.raster)
-            refs = reference_images(model, cam, surface_depth(out), out.alpha, photos,
-                                    replace(cfg.reference, views=rc.references), cfg.raster)  # fmt: skip
-            ren = out.color.clamp(0, 1).float()
+            ref_cfg = replace(cfg.reference, views=rc.references)
+            refs = reference_images(model, cam, surface, alpha, photos, ref_cfg, cfg.raster, photo_renders)
             for warped, ok in refs:
                 f_ref = enc.encode(torch.where(ok[..., None], warped, ren))
                 residual = torch.minimum(residual, residual_map(f_ref, f_post, cam.height, cam.width))

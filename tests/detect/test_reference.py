@@ -1,5 +1,6 @@
 """Warping baseline photos into a post view (detect/reference.py)."""
 
+import pytest
 import torch
 
 from scar3d_core.detect.reference import BaselinePhotos, ReferenceConfig, backproject, reference_images
@@ -37,6 +38,39 @@ def test_a_warped_photo_predicts_the_post_view_better_than_the_raw_neighbour() -
     warped_error = float((warped - truth).abs().mean(-1)[ok].mean())
     raw_error = float((photo - truth).abs().mean(-1)[ok].mean())
     assert warped_error < 0.5 * raw_error, (warped_error, raw_error)
+
+
+def test_the_render_cache_renders_each_baseline_photo_once_and_changes_nothing(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import scar3d_core.detect.reference as reference
+
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    views = _views(cam, 4)
+    posts, neighbours = views[:2], views[2:]
+    with torch.no_grad():
+        photos = BaselinePhotos.from_pairs([(n, rasterize(scene, n).color.clamp(0, 1)) for n in neighbours])
+        targets = [rasterize(scene, p) for p in posts]
+    cfg = ReferenceConfig(views=2, max_angle_deg=90.0)
+    calls: list[str] = []
+
+    def counted(model: GaussianModel, camera: Camera, **kwargs: object) -> object:
+        calls.append(camera.name)
+        return rasterize(model, camera, **kwargs)
+
+    monkeypatch.setattr(reference, "rasterize", counted)
+    pairs = list(zip(posts, targets, strict=True))
+    plain = [reference_images(scene, p, t.depth, t.alpha, photos, cfg) for p, t in pairs]
+    assert len(calls) == 4  # each post view renders both photos
+    calls.clear()
+    cache: dict[int, tuple[torch.Tensor, torch.Tensor]] = {}
+    cached = [reference_images(scene, p, t.depth, t.alpha, photos, cfg, renders=cache) for p, t in pairs]
+    assert len(calls) == 2 and sorted(cache) == [0, 1]
+    for a, b in zip(plain, cached, strict=True):
+        assert len(a) == len(b) == 2
+        for (wa, oka), (wb, okb) in zip(a, b, strict=True):
+            assert torch.equal(wa, wb) and torch.equal(oka, okb)
 
 
 def test_background_hidden_from_the_neighbour_is_not_trusted() -> None:
