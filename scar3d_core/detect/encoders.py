@@ -71,7 +71,9 @@ class LocalStatsEncoder:
         for sigma, mean in zip(cfg.scales, means, strict=True):
             if cfg.texture_weight > 0:
                 square = gaussian_blur(opponent[:1] ** 2, sigma)
-                spread = torch.sqrt((square - gaussian_blur(opponent[:1], sigma) ** 2).clamp_min(0.0))
+                # At gamma 1 the mean's intensity channel is that blur already.
+                local = mean[:1] if cfg.gamma == 1.0 else gaussian_blur(opponent[:1], sigma)
+                spread = torch.sqrt((square - local**2).clamp_min(0.0))
                 channels += [mean, cfg.texture_weight * spread]
             else:
                 channels.append(mean)

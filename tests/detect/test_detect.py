@@ -227,6 +227,25 @@ def test_linear_light_averages_a_close_texture_to_the_colour_a_far_camera_saw() 
     assert isinstance(configured, LocalStatsEncoder) and configured.config.gamma == gamma
 
 
+@pytest.mark.parametrize("gamma", [1.0, 2.2])
+def test_the_spread_channel_is_the_local_intensity_spread(gamma: float) -> None:
+    """A coarse grey checker (cells of 8 px, 2 px after the stride of 4) has a local spread of
+    half its contrast away from the border; a flat image none."""
+    dark, light, weight = 0.2, 0.8, 0.5
+    y, x = torch.meshgrid(torch.arange(96), torch.arange(96), indexing="ij")
+    checker = torch.where((((x // 8) + (y // 8)) % 2 == 0)[..., None], light, dark).expand(96, 96, 3).float()
+    cfg = LocalStatsConfig(texture_weight=weight, scales=(4.0,), gamma=gamma)
+    features = LocalStatsEncoder(cfg).encode(checker)
+    assert features.shape == (24, 24, 4)  # 3 colour channels and the spread, at one scale
+    inner = features[8:-8, 8:-8, 3] / weight
+    if gamma == 1.0:  # stored values averaged: the spread of 0.2 / 0.8 in equal parts
+        assert torch.allclose(inner, torch.full_like(inner, (light - dark) / 2), atol=0.02), inner
+    else:  # spread of the encoded local means and squares: still large, and not the chroma's
+        assert float(inner.min()) > 0.2, inner
+    flat = LocalStatsEncoder(cfg).encode(torch.full((96, 96, 3), 0.5))
+    assert float(flat[..., 3].abs().max()) < 1e-3
+
+
 def test_norm_projection_sees_a_change_orthogonal_to_the_principal_direction() -> None:
     g = torch.Generator().manual_seed(0)
     f_ren = torch.zeros(8, 8, 2)
