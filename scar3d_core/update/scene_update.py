@@ -107,6 +107,15 @@ class UpdateConfig:
     unchanged object from other viewpoints: room0_remove4's unchanged pixels on the walk views
     -0.83 dB -> -0.06 dB against G_pre; five scenarios: change crops +0.27 dB (test) and +0.37 dB
     (walk), second-batch objects 4 -> 3 (docs/update.md). 1.0 and 10000 gave the same means."""
+    min_seed_views: int = 2
+    """An addition seed is kept only where at least this many other post views (at most all but
+    one of the others, at least one) hold its point (the hull search's best depth) inside their
+    addition masks (0: every seed). A mask pixel too few views agree with has no depth to seed
+    at: fitted from a few close views it paints wrong places seen from elsewhere (version chain,
+    step 17: a false addition over floor blotches cost the unchanged regions of the test views
+    0.49 dB with 0, +0.01 with 2; the other eight replayed steps within 0.003 dB; room0 of the
+    standard suite: test views +0.04 dB, crops +0.14, second-batch objects 5 -> 4; dev scene
+    full image -0.02 dB; docs/update.md)."""
     hull: HullConfig = field(default_factory=HullConfig)
     """An addition's seed depth is searched along its ray up to the surrounding surface's depth:
     the point inside the addition masks of the most other views that see it (`detect/hull.py`)."""
@@ -306,7 +315,13 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tu
             others = [(v.camera, v.addition) for j, v in enumerate(views) if j != k]
             if others:
                 other_depths = [d for j, d in enumerate(depths) if j != k]
-                points[additions] = hull_search(cam, points[additions], others, cfg.hull, other_depths)[0]
+                best, score, seen = hull_search(cam, points[additions], others, cfg.hull, other_depths)
+                points[additions] = best
+                agreed = torch.ones(len(points), dtype=torch.bool)
+                need = min(cfg.min_seed_views, max(len(others) - 1, 1))  # a small batch: all but one
+                agreed[additions] = score * seen >= need - 0.5  # counts held as floats
+                pick[pick.clone()] = agreed
+                points, additions = points[agreed], additions[agreed]
             seed_depth[pick] = cam.project(points)[1]
         means.append(points)
         fills.append(~additions)

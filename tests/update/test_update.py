@@ -143,3 +143,39 @@ def test_fill_seeds_go_where_the_removed_object_hid_the_surface() -> None:
 
     assert off_the_wall(FAST.fill_depth_tolerance) < 1e-3  # each seed at the depth rendered at its pixel
     assert off_the_wall(0.0) > 0.01  # off: one depth for the whole component
+
+
+def test_addition_seeds_no_other_view_agrees_with_are_dropped() -> None:
+    """`min_seed_views`: a blob masked as an addition in one view only (no other view's mask holds
+    its points at any depth) gets no seeds at 2; the cube, masked in all four views, keeps its own."""
+    from dataclasses import replace
+
+    from scar3d_core.update.scene_update import _seed
+
+    room, cams, photos, masks, views = addition_case()
+    blob = torch.zeros_like(masks[0])
+    blob[4:20, 4:20] = True  # a corner of the first view, far from the cube
+    assert not bool((blob & masks[0]).any())
+    views[0] = replace(views[0], addition=masks[0] | blob)
+
+    def seeds_in(cfg: UpdateConfig) -> tuple[int, int]:
+        seeds, fills = _seed(room, views, cfg)
+        assert not bool(fills.any())  # additions only
+        uv, z = cams[0].project(seeds.means.double())
+        u, v = uv[:, 0].floor().long(), uv[:, 1].floor().long()
+        inside = (z > 0) & (u >= 0) & (u < cams[0].width) & (v >= 0) & (v < cams[0].height)
+        on_blob = torch.zeros_like(inside)
+        on_blob[inside] = blob[v[inside], u[inside]]
+        on_cube = torch.zeros_like(inside)
+        on_cube[inside] = masks[0][v[inside], u[inside]]
+        return int(on_blob.sum()), int(on_cube.sum())
+
+    blob_all, cube_all = seeds_in(replace(FAST, min_seed_views=0))
+    blob_agreed, cube_agreed = seeds_in(FAST)
+    assert FAST.min_seed_views == 2 and blob_all >= 16  # off: a seed every 2 px on the 16 x 16 blob
+    assert blob_agreed == 0
+    assert cube_agreed >= 0.8 * cube_all > 0, (cube_agreed, cube_all)
+    views[:] = views[:2]  # two views: the other one agreeing is enough
+    blob_two, cube_two = seeds_in(FAST)
+    cube_two_all = seeds_in(replace(FAST, min_seed_views=0))[1]
+    assert blob_two == 0 and cube_two >= 0.8 * cube_two_all > 0, (blob_two, cube_two, cube_two_all)
