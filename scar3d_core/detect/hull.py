@@ -43,6 +43,14 @@ class HullConfig:
     room2_translate1 0.469 -> 0.805; the control batches stay empty (docs/detection.md)."""
     occlusion_margin: float = 0.05
     """... as a fraction of the view's baseline depth at the point's pixel."""
+    prior_views: float = 0.0
+    """Views added to every candidate's count of views that see it when the depth is picked: the
+    depth with the most `hits / (seen + prior_views)` wins; the share reported is the raw one,
+    at the depth picked. With 0 (the raw share) a depth that a single other view sees and masks
+    ties with one that five views see and mask. 1 was tried (thirtieth session, one build, same
+    registrations; docs/detection.md): it moves the pick to better-seen depths, where more
+    pixels pass detection's `hull_support`, false ones too: room2_remove2 gains a false
+    addition (F1 0.929 -> 0.861) and room0_insert1 loses 0.036; no scenario gains."""
 
 
 def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tensor]], config: HullConfig,
@@ -75,10 +83,19 @@ def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tenso
         inside_mask[inside] = mask[v[inside], u[inside]]
         hits += inside_mask.reshape(hits.shape).to(hits.dtype)
         seen += inside.reshape(hits.shape).to(hits.dtype)
-    score = torch.where(seen > 0, hits / seen.clamp_min(1), torch.zeros_like(hits))
+    middle = pick_depth(hits, seen, config.prior_views)
+    rows = torch.arange(len(points))
+    hit, saw = hits[rows, middle], seen[rows, middle]
+    score = torch.where(saw > 0, hit / saw.clamp_min(1), torch.zeros_like(hit))
+    return candidates[rows, middle], score, saw
+
+
+def pick_depth(hits: Tensor, seen: Tensor, prior_views: float) -> Tensor:
+    """Per ray the candidate index [P] with the most `hits / (seen + prior_views)`, from hits and
+    seen [P, D] (other views that see each candidate and have it inside their mask / see it); of
+    tied candidates the middle one (the lower median of their indices)."""
+    score = torch.where(seen > 0, hits / (seen + prior_views).clamp_min(1), torch.zeros_like(hits))
     top = score.max(1, keepdim=True).values
     best = score >= top - 1e-9  # [P, D]
-    idx = torch.arange(config.depths, dtype=points.dtype).expand_as(best)
-    middle = torch.where(best, idx, torch.nan).nanmedian(1).values.round().long()
-    rows = torch.arange(len(points))
-    return candidates[rows, middle], top[:, 0], seen[rows, middle]
+    idx = torch.arange(hits.shape[1], dtype=hits.dtype).expand_as(best)
+    return torch.where(best, idx, torch.nan).nanmedian(1).values.long()

@@ -173,3 +173,18 @@ def test_a_view_whose_baseline_hides_the_object_is_no_miss_with_occlusion() -> N
     assert float(plain.median()) < 0.7 and float(plain_seen.median()) == 3
     assert float(hidden.median()) > 0.9 and float(hidden_seen.median()) == 2
     assert float(missed.median()) < 0.7 and float(missed_seen.median()) == 3
+
+
+def test_with_a_prior_the_depth_pick_prefers_a_depth_that_more_views_mask() -> None:
+    """Ray 0: depth 1 is seen by one other view, which masks it (1 of 1); depth 3 by four, three of
+    which mask it (3 of 4). The raw share (the default) picks depth 1, where a single view's mask
+    decides; with `prior_views` 1 depth 3 wins (3/5 > 1/2). Ray 1: depths 0 (2 of 2) and 4 (4 of
+    4) tie on the raw share, which picks the lower (median) one; with the prior the better-seen
+    depth 4 wins."""
+    from scar3d_core.detect.hull import HullConfig, pick_depth
+
+    hits = torch.tensor([[0.0, 1, 0, 3, 0], [2.0, 0, 0, 0, 4]])
+    seen = torch.tensor([[4.0, 1, 4, 4, 4], [2.0, 4, 4, 4, 4]])
+    assert pick_depth(hits, seen, 0.0).tolist() == [1, 0]
+    assert pick_depth(hits, seen, HullConfig().prior_views).tolist() == [1, 0]  # the default: raw
+    assert pick_depth(hits, seen, 1.0).tolist() == [3, 4]
