@@ -86,7 +86,7 @@ def hull_search(camera: Camera, points: Tensor, others: list[tuple[Camera, Tenso
     middle = pick_depth(hits, seen, config.prior_views)
     rows = torch.arange(len(points))
     hit, saw = hits[rows, middle], seen[rows, middle]
-    score = torch.where(saw > 0, hit / saw.clamp_min(1), torch.zeros_like(hit))
+    score = hit / saw.clamp_min(1)  # a candidate no view sees has no hits either
     return candidates[rows, middle], score, saw
 
 
@@ -94,7 +94,7 @@ def pick_depth(hits: Tensor, seen: Tensor, prior_views: float) -> Tensor:
     """Per ray the candidate index [P] with the most `hits / (seen + prior_views)`, from hits and
     seen [P, D] (other views that see each candidate and have it inside their mask / see it); of
     tied candidates the middle one (the lower median of their indices)."""
-    score = torch.where(seen > 0, hits / (seen + prior_views).clamp_min(1), torch.zeros_like(hits))
+    score = hits / (seen + prior_views).clamp_min(1)  # hits <= seen: 0 where no view sees it
     top = score.max(1, keepdim=True).values
     best = score >= top - 1e-9  # [P, D]
     idx = torch.arange(hits.shape[1], dtype=hits.dtype).expand_as(best)
