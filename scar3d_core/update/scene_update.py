@@ -285,6 +285,7 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tu
     means, colors, scales, fills = [], [], [], []
     s = cfg.seed_stride
     depths, alphas = [], []  # the baseline's, per view (the hull search reads the other views')
+    need = min(cfg.min_seed_views, max(len(views) - 2, 1))  # agreeing views; a small batch: all but one
     for view in views:
         with torch.no_grad():
             ren = rasterize(base, view.camera, config=cfg.raster)
@@ -318,7 +319,6 @@ def _seed(base: GaussianModel, views: list[UpdateView], cfg: UpdateConfig) -> tu
                 best, score, seen = hull_search(cam, points[additions], others, cfg.hull, other_depths)
                 points[additions] = best
                 agreed = torch.ones(len(points), dtype=torch.bool)
-                need = min(cfg.min_seed_views, max(len(others) - 1, 1))  # a small batch: all but one
                 agreed[additions] = score * seen >= need - 0.5  # counts held as floats
                 pick[pick.clone()] = agreed
                 points, additions = points[agreed], additions[agreed]
