@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import statistics
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -165,6 +166,15 @@ class DetectConfig:
     of room0_insert1 (twentieth session's build) is masked in 5 of the 8 views, all within 25
     degrees of each other, while the batch gives two viewpoints of it: it was dropped. The
     default since the twentieth session (with the completion below; docs/detection.md)."""
+    min_piece_share: float = 0.55
+    """A change object is dropped (its pixels leave the masks) when, in the median over the views
+    it owns pixels in, its largest 8-connected piece holds less than this share of its pixels in
+    the view (0: off; full method only). A real object's mask is one blob or a few; a render
+    artefact's is confetti: where the baseline renders a close floor blurred, its texture's dark
+    stripes differ in many small places (`_drop_scattered`). On the second build of the three
+    rooms (thirty-first session) the true objects' medians were 0.63-1.00 and 5 of the 14 false
+    objects' 0.28-0.54; with 0.55 the standard suite's F1 went 0.580 -> 0.600 with no batch lower
+    (room1_remove1 0.772 -> 0.914), the dev scene's stayed equal (docs/detection.md)."""
     complete_additions: bool = True
     """Grow each hull addition's masks over the differing pixels inside the image box of its hull
     points (`_complete_additions`): M holds the part of a new object that differs most (the ball's
@@ -503,6 +513,8 @@ def detect_changes(
         objects = _refine_masks(results, photos, objects, cfg.refine)
         if cfg.recheck_views:
             objects = _drop_thinly_seen(results, objects, cfg)
+    if cfg.stage == "full" and cfg.min_piece_share > 0:
+        objects = _drop_scattered(results, objects, cfg.min_piece_share)
     seconds["masks"] = time.perf_counter() - t0
     evidence: dict[int, ObjectEvidence] = {}
     if cfg.consistency.enabled and baseline_photos is not None and objects:
@@ -966,6 +978,35 @@ def _drop_thinly_seen(
     pixels leave every view's masks, owners and regions."""
     cameras = {view.name: view.camera for view in results}
     dropped = {obj.id for obj in objects if _too_few_views(_box_centre(obj), obj.views, cameras, cfg)}
+    return _drop_objects(results, objects, dropped)
+
+
+def piece_shares(owner: Tensor, ids: list[int]) -> dict[int, float]:
+    """Per object id in `ids` that owns pixels of `owner` ([H, W] int64 object ids, -1: none): the
+    share of its pixels in its largest 8-connected piece."""
+    out = {}
+    for oid in ids:
+        mine = owner == oid
+        total = int(mine.sum())
+        if total == 0:
+            continue
+        labels, count = label(mine)
+        out[oid] = float(torch.bincount(labels[mine], minlength=count + 1).max()) / total
+    return out
+
+
+def _drop_scattered(
+    results: list[ViewResult], objects: list[ChangeObject], min_share: float
+) -> list[ChangeObject]:
+    """`objects` without those whose largest piece holds less than `min_share` of their pixels in
+    the median of the views they own pixels in (`DetectConfig.min_piece_share`)."""
+    ids = [obj.id for obj in objects]
+    shares: dict[int, list[float]] = {oid: [] for oid in ids}
+    for view in results:
+        if view.owner is not None:
+            for oid, share in piece_shares(view.owner, ids).items():
+                shares[oid].append(share)
+    dropped = {oid for oid, s in shares.items() if s and statistics.median(s) < min_share}
     return _drop_objects(results, objects, dropped)
 
 

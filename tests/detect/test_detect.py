@@ -534,6 +534,53 @@ def test_an_object_the_refinement_left_in_one_view_is_dropped() -> None:
     assert [e["object"] for e in results[1].regions] == [2]
 
 
+def test_piece_shares_count_8_connected_pieces() -> None:
+    """`piece_shares`: the share of an object's pixels in its largest 8-connected piece."""
+    from scar3d_core.detect.detect import piece_shares
+
+    owner = torch.full((20, 20), -1, dtype=torch.int64)
+    owner[0:4, 0:4] = 1  # 16 px ...
+    owner[10:12, 10:12] = 1  # ... and 4 px apart: 16 / 20
+    for k in range(5):  # five pixels, one in every third column: five pieces of 1
+        owner[18, 3 * k] = 2
+    owner[5, 15], owner[6, 16] = 3, 3  # touching at a corner: one piece
+    assert piece_shares(owner, [1, 2, 3, 4]) == {1: 0.8, 2: 0.2, 3: 1.0}  # 4 owns nothing
+
+
+def test_an_object_scattered_in_most_of_its_views_is_dropped() -> None:
+    """`min_piece_share`: object 2 is confetti in two of its three views (shares 9/19, 9/24, 9/10:
+    median 0.47 < 0.5) and loses its pixels; object 1 is one blob (100/125 and 1: median 0.9) and
+    stays."""
+    from scar3d_core.detect.detect import ChangeObject, ViewResult, _drop_scattered
+
+    cam, _, _ = _scene_with_object()
+    cams = _views(cam)[:3]
+    results = []
+    for k, c in enumerate(cams):
+        owner = torch.full((c.height, c.width), -1, dtype=torch.int64)
+        if k < 2:
+            owner[10:20, 10:20] = 1  # one blob, and in view 0 a second, smaller one: 100 / 125
+            owner[25:30, 10:15] = 1 if k == 0 else -1
+        pieces = {0: 10, 1: 15, 2: 0}[k]  # object 2: a 3x3 block and this many lone pixels
+        owner[40:43, 40:43] = 2
+        for j in range(pieces):
+            owner[50, 4 * j] = 2
+        if k == 2:
+            owner[44, 40] = 2  # a lone pixel beside the block: 9 / 10
+        none = torch.zeros(c.height, c.width, dtype=torch.bool)
+        regions = [{"object": o, "label": "addition", "pixels": 1} for o in (1, 2)]
+        results.append(ViewResult(c.name, c, owner >= 0, none, none, none, torch.zeros(c.height, c.width, 3),
+                                  regions=regions, owner=owner))  # fmt: skip
+    box = [0.0, 0.0, 0.0], [1.0, 1.0, 1.0]
+    objects = [ChangeObject(1, "addition", *box, 0.0, 0, [c.name for c in cams[:2]]),
+               ChangeObject(2, "addition", *box, 0.0, 0, [c.name for c in cams])]  # fmt: skip
+    assert [o.id for o in _drop_scattered(results, objects, 0.5)] == [1]
+    for view in results:
+        assert not bool((view.owner == 2).any()) and not bool(view.addition[40:43, 40:43].any())
+        assert [e["object"] for e in view.regions] == [1]
+    assert [int(r.addition.sum()) for r in results] == [125, 100, 0]
+
+
 @pytest.mark.parametrize(("reach", "far_kept"), [(-1, True), (3, False), (0, False)])
 def test_footprint_reach_limits_what_a_removal_footprint_completes(reach: int, far_kept: bool) -> None:
     """`DetectConfig.footprint_reach`: region 0 takes the mask's one component and its footprint
