@@ -172,7 +172,7 @@ class DetectConfig:
     the view (0: off; full method only). A real object's mask is one blob or a few; a render
     artefact's is confetti: where the baseline renders a close floor blurred, its texture's dark
     stripes differ in many small places (`_drop_scattered`). On the second build of the three
-    rooms (thirty-first session) the true objects' medians were 0.63-1.00 and 5 of the 14 false
+    rooms (thirty-first session) the 29 true objects' medians were 0.63-1.00 and 5 of the 14 false
     objects' 0.28-0.54; with 0.55 the standard suite's F1 went 0.580 -> 0.600 with no batch lower
     (room1_remove1 0.772 -> 0.914), the dev scene's stayed equal (docs/detection.md)."""
     complete_additions: bool = True
