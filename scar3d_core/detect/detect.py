@@ -984,14 +984,12 @@ def _drop_thinly_seen(
 def piece_shares(owner: Tensor, ids: list[int]) -> dict[int, float]:
     """Per object id in `ids` that owns pixels of `owner` ([H, W] int64 object ids, -1: none): the
     share of its pixels in its largest 8-connected piece."""
+    present = set(torch.unique(owner[owner >= 0]).tolist())
     out = {}
-    for oid in ids:
+    for oid in (i for i in ids if i in present):
         mine = owner == oid
-        total = int(mine.sum())
-        if total == 0:
-            continue
-        labels, count = label(mine)
-        out[oid] = float(torch.bincount(labels[mine], minlength=count + 1).max()) / total
+        labels, _ = label(mine)
+        out[oid] = float(torch.bincount(labels[mine]).max()) / int(mine.sum())
     return out
 
 
