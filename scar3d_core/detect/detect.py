@@ -41,7 +41,6 @@ from scar3d_core.detect.difference import (
     signed_distance,
 )
 from scar3d_core.detect.encoders import LocalStatsConfig, make_encoder
-from scar3d_core.detect.fill import RemovalFillConfig, fill_removal, up_direction
 from scar3d_core.detect.hull import HullConfig, hull_search
 from scar3d_core.detect.interfaces import FeatureEncoder, Segmenter
 from scar3d_core.detect.reference import (
@@ -176,9 +175,6 @@ class DetectConfig:
     rooms (thirty-first session) the 29 true objects' medians were 0.63-1.00 and 5 of the 14 false
     objects' 0.28-0.54; with 0.55 the standard suite's F1 went 0.580 -> 0.600 with no batch lower
     (room1_remove1 0.772 -> 0.914), the dev scene's stayed equal (docs/detection.md)."""
-    fill_removals: RemovalFillConfig = field(default_factory=RemovalFillConfig)
-    """Removal regions take every baseline Gaussian inside their upright box (`fill.py`): a turned
-    object's difference holds only the slivers its silhouette moved, whose kept Gaussians span it."""
     complete_additions: bool = True
     """Grow each hull addition's masks over the differing pixels inside the image box of its hull
     points (`_complete_additions`): M holds the part of a new object that differs most (the ball's
@@ -503,11 +499,6 @@ def detect_changes(
         splits = _direction_by_votes(
             components, masks, photos, renders, depths, novelties, shares, regions, cfg
         )
-    filled: set[int] = set()
-    if cfg.stage == "full" and cfg.fill_removals.enabled:
-        filled = _fill_removals(model, regions, cams, cfg)
-        if filled:
-            shares = _region_shares(model, results, regions, cfg)
     objects = _masks(results, masks, components, shares, regions, cfg, splits)
     if cfg.stage == "full" and cfg.hull_additions:
         hull_points: dict[int, Tensor] = {}
@@ -519,8 +510,7 @@ def detect_changes(
             _complete_additions(results, photos, new, hull_points, cfg, masks, depths)
         objects += added
     if cfg.refine.enabled:
-        refill = filled if cfg.fill_removals.refill else set()
-        objects = _refine_masks(results, photos, objects, cfg.refine, refill)
+        objects = _refine_masks(results, photos, objects, cfg.refine)
         if cfg.recheck_views:
             objects = _drop_thinly_seen(results, objects, cfg)
     if cfg.stage == "full" and cfg.min_piece_share > 0:
@@ -604,24 +594,6 @@ def explained_distance(distances: list[Tensor]) -> Tensor:
     stack = torch.stack(distances)
     pick = stack.abs().argmin(0, keepdim=True)
     return torch.gather(stack, 0, pick)[0]
-
-
-def _fill_removals(model: GaussianModel, regions: list[Region], cameras: list[Camera],
-                   cfg: DetectConfig) -> set[int]:  # fmt: skip
-    """Fill every removal region's kept Gaussians with those inside its upright box
-    (`fill.fill_removal`); the ids of the regions that grew."""
-    up = up_direction(cameras)
-    means = model.means.detach()
-    grew: set[int] = set()
-    for region in regions:
-        if region.label != REMOVAL:
-            continue
-        filled = fill_removal(means, region.kept, up, cfg.fill_removals)
-        if len(filled) > len(region.kept):
-            region.kept = filled
-            region.members = torch.unique(torch.cat([region.members, filled]))
-            grew.add(region.id)
-    return grew
 
 
 def _region_shares(model: GaussianModel, results: list[ViewResult], regions: list[Region],
@@ -969,11 +941,10 @@ def _fill_masks(results: list[ViewResult], masks: list[Tensor], components: list
 
 
 def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list[ChangeObject],
-                  cfg: RefineConfig, refill: set[int] | None = None) -> list[ChangeObject]:  # fmt: skip
+                  cfg: RefineConfig) -> list[ChangeObject]:  # fmt: skip
     """Cut every view's masks down to the pixels where its photo ([H, W, 3]) and render differ
     (`refine.differing_pixels`); owners, per-view region counts and the objects' views follow. An
-    object left with no pixel in any view is dropped. The objects in `refill` (and every object
-    with `cfg.hull_fill`) get back their cut pixels inside the hull of those they kept."""
+    object left with no pixel in any view is dropped."""
     views_of: dict[int, list[str]] = {obj.id: [] for obj in objects}
     for view, photo in zip(results, photos, strict=True):
         keep = differing_pixels(photo, view.render, cfg, outside=~view.change)
@@ -983,8 +954,8 @@ def _refine_masks(results: list[ViewResult], photos: list[Tensor], objects: list
         if view.owner is None:
             continue
         view.owner = torch.where(view.change, view.owner, -1)
-        if cfg.hull_fill or refill:
-            _fill_hulls(view, *before, None if cfg.hull_fill else refill)
+        if cfg.hull_fill:
+            _fill_hulls(view, *before)
         ids, counts = torch.unique(view.owner[view.owner >= 0], return_counts=True)
         pixels = dict(zip(ids.tolist(), counts.tolist(), strict=True))
         kept: dict[int, dict[str, object]] = {}
@@ -1054,15 +1025,11 @@ def _drop_objects(
     return [obj for obj in objects if obj.id not in dropped]
 
 
-def _fill_hulls(view: ViewResult, addition: Tensor, removal: Tensor, owner: Tensor | None,
-                ids: set[int] | None = None) -> None:  # fmt: skip
-    """Give each object (those in `ids`; None: all) back the pixels it held before the refinement
-    (`addition`, `removal`, `owner`: the view's masks then, [H, W]) that lie in the convex hull of
-    what it kept."""
+def _fill_hulls(view: ViewResult, addition: Tensor, removal: Tensor, owner: Tensor | None) -> None:
+    """Give each object back the pixels it held before the refinement (`addition`, `removal`,
+    `owner`: the view's masks then, [H, W]) that lie in the convex hull of what it kept."""
     assert view.owner is not None and owner is not None
     for oid in torch.unique(view.owner[view.owner >= 0]).tolist():
-        if ids is not None and oid not in ids:
-            continue
         kept = view.owner == oid
         back = in_convex_hull(kept, owner == oid) & ~kept
         view.addition = view.addition | (back & addition)
