@@ -2,9 +2,10 @@
 
 `LocalStatsEncoder` describes each pixel by local colour (and optionally texture) statistics at a
 few scales: opponent colour (intensity and two chroma axes) and the local intensity spread, each
-after a Gaussian blur of sigma 1 and 2 feature pixels, on a map at 1/4 of the image size. On the
-generated rooms colour alone at sigma 1, 2 gave the best 2D F1 (0.35 over six scenarios, against
-0.26 with the spread channel and sigma 4 added, 0.09-0.25 with EfficientNet-Lite0 stages). Blurred
+after a Gaussian blur of sigma 1 and 2 feature pixels, on a map at 1/2 of the image size (1/4
+until the thirty-second session: `LocalStatsConfig.stride`). On the generated rooms colour alone at
+sigma 1, 2 gave the best 2D F1 (0.35 over six scenarios, against 0.26 with the spread channel and
+sigma 4 added, 0.09-0.25 with EfficientNet-Lite0 stages). Blurred
 statistics are what a 3DGS render reproduces well (its fine detail is softer than a photo's,
 floaters are small), while an object that appears or disappears changes them strongly.
 """
@@ -28,8 +29,12 @@ SQRT2, SQRT6 = math.sqrt(2.0), math.sqrt(6.0)
 class LocalStatsConfig:
     """The weight-free encoder."""
 
-    stride: int = 4
-    """Features are computed on the image area-averaged by this factor."""
+    stride: int = 2
+    """Features are computed on the image area-averaged by this factor. 2 since the thirty-second
+    session (4 before): on a rebuilt second build of the three rooms the standard suite's F1 went
+    0.567 -> 0.656 with the control batches empty (room1_rotate2, 0 on every build before, 0.342);
+    the path-traced dev scene 0.572 -> 0.578 on the same registrations (docs/detection.md "A finer
+    encoder grid"). The blur sigmas below are in feature pixels, so the blur shrank with it."""
     scales: tuple[float, ...] = (1.0, 2.0)
     """Blur sigmas (feature pixels) of the statistics; one group of channels per scale."""
     texture_weight: float = 0.0

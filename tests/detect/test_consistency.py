@@ -100,7 +100,9 @@ def test_a_real_removal_and_a_real_addition_stay(depths: int) -> None:
     for result, kind in ((removal, "removal"), (addition, "addition")):
         assert result.objects and all(o.label == kind for o in result.objects), result.objects
         assert result.evidence and all(e.judged_share > 0.3 for e in result.evidence.values())
-        assert all(e.explained_share < 0.5 for e in result.evidence.values()), result.evidence
+        # The object itself is not explained; a fragment of a few pixels at its edge may be.
+        real = [e for e in result.evidence.values() if e.pixels >= 100]
+        assert real and all(e.explained_share < 0.5 for e in real), result.evidence
 
 
 @pytest.mark.parametrize("depths", [1, 6])

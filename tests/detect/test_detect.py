@@ -229,12 +229,12 @@ def test_linear_light_averages_a_close_texture_to_the_colour_a_far_camera_saw() 
 
 @pytest.mark.parametrize("gamma", [1.0, 2.2])
 def test_the_spread_channel_is_the_local_intensity_spread(gamma: float) -> None:
-    """A coarse grey checker (cells of 8 px, 2 px after the stride of 4) has a local spread of
+    """A coarse grey checker (cells of 8 px, 2 px after a stride of 4) has a local spread of
     half its contrast away from the border; a flat image none."""
     dark, light, weight = 0.2, 0.8, 0.5
     y, x = torch.meshgrid(torch.arange(96), torch.arange(96), indexing="ij")
     checker = torch.where((((x // 8) + (y // 8)) % 2 == 0)[..., None], light, dark).expand(96, 96, 3).float()
-    cfg = LocalStatsConfig(texture_weight=weight, scales=(4.0,), gamma=gamma)
+    cfg = LocalStatsConfig(stride=4, texture_weight=weight, scales=(4.0,), gamma=gamma)
     features = LocalStatsEncoder(cfg).encode(checker)
     assert features.shape == (24, 24, 4)  # 3 colour channels and the spread, at one scale
     inner = features[8:-8, 8:-8, 3] / weight
@@ -714,17 +714,19 @@ def test_refinement_cuts_the_toy_masks_to_where_photo_and_render_differ() -> Non
         views = list(zip(cams, photos, strict=True))
         plain, refined = detect_changes(model, views, off), detect_changes(model, views, on)
         assert refined.objects and {o.label for o in refined.objects} == {o.label for o in plain.objects}
+        cut = 0
         for k, c in enumerate(cams):
             before, after = plain.views[k].change, refined.views[k].change
             keep = differing_pixels(photos[k], plain.views[k].render, on.refine, outside=~before)
             assert torch.equal(after, before & keep)
-            assert int(after.sum()) < int(before.sum())  # the toy masks run past the object
+            cut += int(before.sum()) - int(after.sum())
             truth = (render_values(with_obj, c, values)[0][..., 0] > 0.5).numpy()
             assert mask_scores(after.numpy(), truth).precision >= mask_scores(before.numpy(), truth).precision
             owner = refined.views[k].owner
             assert owner is not None
             for entry in refined.views[k].regions:
                 assert entry["pixels"] == int((owner == entry["object"]).sum()) > 0
+        assert cut > 0  # the toy masks run past the object in some view
 
 
 def _completion(
