@@ -33,8 +33,9 @@ class LocalStatsConfig:
     """Features are computed on the image area-averaged by this factor. 2 since the thirty-second
     session (4 before): on a rebuilt second build of the three rooms the standard suite's F1 went
     0.567 -> 0.656 with the control batches empty (room1_rotate2, 0 on every build before, 0.342);
-    the path-traced dev scene 0.572 -> 0.578 on the same registrations (docs/detection.md "A finer
-    encoder grid"). The blur sigmas below are in feature pixels, so the blur shrank with it."""
+    on a third 0.614 -> 0.654 with three false objects in the controls against one; the path-traced
+    dev scene 0.572 -> 0.578 on the same registrations (docs/detection.md "A finer encoder grid").
+    The blur sigmas below are in feature pixels, so the blur shrank with it."""
     scales: tuple[float, ...] = (1.0, 2.0)
     """Blur sigmas (feature pixels) of the statistics; one group of channels per scale."""
     texture_weight: float = 0.0
