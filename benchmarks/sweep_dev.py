@@ -25,27 +25,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 from PIL import Image
 
 import scar3d_core.colmap_import  # noqa: F401 - cv2 before pycolmap
 from scar3d_core.configio import config_from_dict
 from scar3d_core.detect import DetectConfig
-from scar3d_core.pipeline import detect_registered, register_batch
+from scar3d_core.eval.detection import batch_scores
+from scar3d_core.pipeline import detect_registered
 from scar3d_core.scene.bundle import load_bundle
 
 SCORE_KEYS = ("precision", "recall", "f1", "iou")
-
-
-def mask_prf(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float, float, float]:
-    """(precision, recall, F1, IoU) of a bool mask [H, W] against the truth [H, W], 0 where undefined
-    (as `score_cli_suite.py` scores)."""
-    tp, fp, fn = int((pred & truth).sum()), int((pred & ~truth).sum()), int((~pred & truth).sum())
-    p = tp / (tp + fp) if tp + fp else 0.0
-    r = tp / (tp + fn) if tp + fn else 0.0
-    f1 = 2 * p * r / (p + r) if p + r else 0.0
-    iou = tp / (tp + fp + fn) if tp + fp + fn else 0.0
-    return p, r, f1, iou
 
 
 def _truth(folder: Path, stem: str, kind: str) -> np.ndarray:
@@ -56,29 +45,25 @@ def _truth(folder: Path, stem: str, kind: str) -> np.ndarray:
 def score_views(
     names: list[str], predicted: dict[str, tuple[np.ndarray, np.ndarray]], folder: Path
 ) -> dict[str, float]:
-    """Mean scores over the photos `names` of a scenario folder with a change; `predicted`: photo
-    name -> (addition, removal) [H, W] bool (missing: nothing masked)."""
-    per, ok, total = [], 0, 0
-    for name in names:
-        stem = Path(name).stem
-        ga, gr = _truth(folder, stem, "addition"), _truth(folder, stem, "removal")
-        truth = ga | gr
-        empty = np.zeros_like(truth)
-        pa, pr = predicted.get(name, (empty, empty))
-        if not truth.any():
-            continue
-        per.append(mask_prf(pa | pr, truth))
-        only_a, only_r = ga & ~gr, gr & ~ga
-        ok += int((only_a & pa & ~pr).sum() + (only_r & pr & ~pa).sum())
-        total += int((only_a & (pa | pr)).sum() + (only_r & (pa | pr)).sum())
-    means = np.mean(per, axis=0) if per else np.zeros(4)
-    out = {k: float(v) for k, v in zip(SCORE_KEYS, means, strict=True)}
-    out["labels"] = ok / total if total else float("nan")
-    return out
+    """`eval.detection.batch_scores` over the photos `names` of a scenario folder (the tool's
+    scores); `predicted`: photo name -> (addition, removal) [H, W] bool (missing: nothing masked)."""
+    stems = [Path(name).stem for name in names]
+    gt_add = [_truth(folder, stem, "addition") for stem in stems]
+    gt_rem = [_truth(folder, stem, "removal") for stem in stems]
+    empty = [np.zeros_like(g) for g in gt_add]
+    pred = [predicted.get(name, (e, e)) for name, e in zip(names, empty, strict=True)]
+    s = batch_scores([a for a, _ in pred], [r for _, r in pred], gt_add, gt_rem)
+    return {
+        "precision": s.precision,
+        "recall": s.recall,
+        "f1": s.f1,
+        "iou": s.iou,
+        "labels": s.label_accuracy,
+    }
 
 
 def main() -> None:
-    from sweep_detect import parse_config
+    from sweep_detect import cached_registrations, parse_config
 
     formatter = argparse.RawDescriptionHelpFormatter
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
@@ -94,7 +79,6 @@ def main() -> None:
     if not configs:
         raise SystemExit("no configuration to run: give --config or leave out --no-default")
     bundle = load_bundle(args.bundle)
-    key = (args.bundle / "manifest.json").read_bytes()
     wanted = set(filter(None, args.scenarios.split(",")))
     scenarios = sorted(d.name for d in args.suite.iterdir() if d.is_dir() and d.name != "pre"
                        and (not wanted or d.name in wanted))  # fmt: skip
@@ -103,14 +87,7 @@ def main() -> None:
         folder = args.suite / scenario
         images = folder / "images"
         names = sorted(p.name for p in images.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
-        cache = args.work / "registrations" / f"{scenario}.pt"
-        saved = torch.load(cache, weights_only=False) if cache.exists() else None
-        if saved is not None and saved.get("bundle") == key:
-            regs = saved["registrations"]
-        else:
-            regs = register_batch(bundle, images)
-            cache.parent.mkdir(parents=True, exist_ok=True)
-            torch.save({"bundle": key, "registrations": regs}, cache)
+        regs = cached_registrations(args.bundle, images, args.work / "registrations" / f"{scenario}.pt")
         registered = sum(1 for r in regs if r.registered and r.camera is not None)
         for name, data in configs.items():
             t0 = time.perf_counter()
