@@ -37,10 +37,14 @@ PLY_HEADER_MAX_BYTES = 64 * 1024
 class ChunkConfig:
     """How files are cut into stored chunks."""
 
-    records_per_chunk: int = 512
+    records_per_chunk: int = 128
     """Average Gaussians per chunk of a PLY (a boundary follows a record whose hash is 0 modulo
-    this): ~127 KB chunks for the reference layout's 248-byte records."""
-    max_records_per_chunk: int = 4096
+    this): ~32 KB chunks for the reference layout's 248-byte records. 128 since the thirty-third
+    session (512 before): replayed on a 20-version chain (`benchmarks/bench_chunking.py`) the PLY
+    chunks the later versions wrote fell 23.6 -> 13.3 MB and the store 80.3 -> 71.2 MB (64: 70.3
+    MB with twice the chunks). A store made with another value stays readable; its next version
+    writes its PLY once more in full."""
+    max_records_per_chunk: int = 1024
     """A chunk of a PLY is cut after this many records even without a content boundary."""
     piece_bytes: int = 16 * 1024 * 1024
     """Other files: one chunk up to this size, fixed-size pieces beyond it."""

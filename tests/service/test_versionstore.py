@@ -133,7 +133,7 @@ def test_a_local_removal_rewrites_few_chunks_in_space_order(storage: Storage, tm
         base = read_files(storage, f"sites/{name}/versions/1")
         new_bytes[name] = store_version(storage, v2, f"sites/{name}/versions/2", base).new_bytes
     ply = (tmp_path / "space order" / "v2" / "scene.ply").stat().st_size
-    assert new_bytes["space order"] < 0.2 * ply, (new_bytes, ply)  # ~4 chunks of ~25
+    assert new_bytes["space order"] < 0.2 * ply, (new_bytes, ply)  # a few of its ~150 chunks
     assert new_bytes["space order"] * 4 < new_bytes["training order"], new_bytes
 
 
