@@ -54,8 +54,8 @@ def replay(source: Storage, site: int, numbers: list[int], config: ChunkConfig, 
     first_bytes, base, ply_chunks = 0, None, 0
     seen: set[str] = set()
     for i, number in enumerate(numbers):
-        folder = materialize(source, f"sites/{site}/versions/{number}", scratch / f"v{number}")
         location = f"sites/{site}/versions/{number}"
+        folder = materialize(source, location, scratch / f"v{number}")
         store_version(target, folder, location, base, config)
         base = read_files(target, location)
         assert base is not None
@@ -88,9 +88,8 @@ def main() -> None:
             f"{args.store}: site {args.site} holds {len(numbers)} version(s); run bench_chain.py first"
         )
     rows = []
+    scale = CHUNKS.max_records_per_chunk // CHUNKS.records_per_chunk  # the cap keeps the default's ratio
     for records in [int(r) for r in args.records.split(",")]:
-        # The cap keeps its ratio to the mean chunk (8x in the default configuration).
-        scale = CHUNKS.max_records_per_chunk // CHUNKS.records_per_chunk
         config = replace(CHUNKS, records_per_chunk=records, max_records_per_chunk=scale * records)
         t = time.perf_counter()
         with tempfile.TemporaryDirectory() as scratch:
@@ -109,7 +108,7 @@ def main() -> None:
         "## Chunk sizes of the version store (`benchmarks/bench_chunking.py`)",
         "",
         f"{machine()}. The {len(numbers)} versions of a `bench_chain.py` run's store, read back and stored "
-        "again in order into a fresh store per `ChunkConfig.records_per_chunk` (the cap at 8x it). "
+        f"again in order into a fresh store per `ChunkConfig.records_per_chunk` (the cap at {scale}x it). "
         "Bytes the versions after the first wrote, per kind of file (MB); PLY chunks: the last version's "
         "`scene.ply`; stored: the whole store at the end, file lists included.",
         "",
