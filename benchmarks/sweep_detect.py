@@ -13,7 +13,9 @@ every figure with the registrations.
         [--suite standard --suite nochange] [--scenarios room0_insert1,...] [--out sweep.json]
 
 The default configuration runs first (named `default`; `--no-default` leaves it out: detection on
-the same registrations gives the same masks, so an earlier sweep's figures still hold). Prints per
+the same registrations gives the same masks, so an earlier sweep's figures still hold). With
+`--truth-masks` one more configuration, `truth-masks`, runs the default's 3D stages on the
+ground-truth masks as M (`detect_changes(change_masks=...)`): what the 2D difference costs. Prints per
 scenario the F1 of each configuration, the means over the scenarios with a change, the
 single-object mean, and for the control batches (no change) the share of their pixels masked and
 the change objects found.
@@ -21,7 +23,9 @@ the change objects found.
 With `--update NAME=JSON` (UpdateConfig fields; repeatable), the first configuration's detection
 of each scenario is also turned into a scene update with each update configuration and scored on
 the scenario's held-out test and walk views (`eval/update_eval.py`, the baseline and our update;
-with `--compare` also Post-on-Pre and Mixed, once, beside the first update configuration).
+with `--compare` also Post-on-Pre and Mixed, once, beside the first update configuration);
+`--update-from NAME` takes that detection from another configuration, e.g. `truth-masks`: how
+far the update gets when detection is exact.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ from scar3d_core.synthetic import generate_scenario, get_suite
 from scar3d_core.update import UpdateConfig
 
 MEAN_KEYS = ("f1", "iou", "precision", "recall", "label_accuracy")
+TRUTH = "truth-masks"
+"""The configuration that feeds the default's 3D stages the ground-truth masks as M."""
 
 
 def parse_config(text: str, cls: type = DetectConfig) -> tuple[str, dict[str, Any]]:
@@ -132,10 +138,16 @@ def sweep(
     build: int,
     updates: dict[str, dict[str, Any]] | None = None,
     compare: bool = False,
+    update_from: str | None = None,
 ) -> dict[str, Any]:
     """{'scenarios': {name: {config: scores}}, 'means', 'single', 'controls'} (`score_detection`'s
     scores; a control is a batch whose views hold no change), and with `updates` 'updates':
-    {name: {update config: evaluate_update's result}}."""
+    {name: {update config: evaluate_update's result}}, from the detection of `update_from`
+    (default: the first configuration). A configuration named `TRUTH` gets the ground-truth
+    masks as M."""
+    update_from = update_from or next(iter(configs))
+    if update_from not in configs:
+        raise SystemExit(f"--update-from {update_from!r}: not one of the configurations {', '.join(configs)}")
 
     out: dict[str, Any] = {"configs": configs, "scenarios": {}}
     for suite in suites:
@@ -159,14 +171,16 @@ def sweep(
             for cname, data in configs.items():
                 cfg = config_from_dict(DetectConfig, data)
                 t0 = time.perf_counter()
-                result = detect_changes(bundle.model, views, cfg, baseline_photos=photos)
+                truth = [torch.from_numpy(a | r) for a, r in zip(gt_add, gt_rem, strict=True)]
+                masks = truth if cname == TRUTH else None
+                result = detect_changes(bundle.model, views, cfg, baseline_photos=photos, change_masks=masks)
                 s = score_detection(result, gt_add, gt_rem, time.perf_counter() - t0)
                 entry[cname] = s
                 masked = 100 * s["false_positive_rate"]
                 print(f"{name} {cname}: F1 {s['f1']:.3f} IoU {s['iou']:.3f} P {s['precision']:.3f} "
                       f"R {s['recall']:.3f} objects {len(s['objects'])} masked {masked:.2f}% "
                       f"({s['seconds']:.0f} s)", flush=True)  # fmt: skip
-                if cname == next(iter(configs)) and updates and s["views"] > 0:
+                if cname == update_from and updates and s["views"] > 0:
                     photos_post = [p for _, p in views]
                     out.setdefault("updates", {})[name] = run_updates(
                         bundle, folder, result, photos_post, updates, compare
@@ -251,17 +265,25 @@ def main() -> None:
         action="store_true",
         help="skip the defaults (detection is repeatable on the same registrations)",
     )
+    parser.add_argument(
+        "--truth-masks",
+        action="store_true",
+        help=f"also the configuration {TRUTH!r}: ground-truth masks as M",
+    )
+    parser.add_argument("--update-from", default=None, help="which configuration's detection --update uses")
     parser.add_argument("--iterations", type=int, default=None, help="training steps of baselines built here")
     parser.add_argument("--minutes", type=float, default=0, help="time cap of baselines built here (0: none)")
     parser.add_argument("--build", type=int, default=0, help="which build of each room's baseline")
     parser.add_argument("--out", type=Path, default=None, help="results JSON (default WORK/sweep.json)")
     args = parser.parse_args()
     configs: dict[str, dict[str, Any]] = {} if args.no_default else {"default": {}}
-    if args.no_default and not args.config:
-        raise SystemExit("--no-default needs at least one --config")
+    if args.no_default and not args.config and not args.truth_masks:
+        raise SystemExit("--no-default needs at least one --config (or --truth-masks)")
     for text in args.config:
         name, data = parse_config(text)
         configs[name] = data
+    if args.truth_masks:
+        configs[TRUTH] = {}
     result = sweep(
         args.work,
         args.suite or ["standard"],
@@ -272,6 +294,7 @@ def main() -> None:
         args.build,
         dict(parse_config(text, UpdateConfig) for text in args.update) or None,
         args.compare,
+        args.update_from,
     )
     path = args.out or args.work / "sweep.json"
     path.write_text(json.dumps(result, indent=1, default=float))
