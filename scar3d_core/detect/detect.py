@@ -175,6 +175,18 @@ class DetectConfig:
     rooms (thirty-first session) the 29 true objects' medians were 0.63-1.00 and 5 of the 14 false
     objects' 0.28-0.54; with 0.55 the standard suite's F1 went 0.580 -> 0.600 with no batch lower
     (room1_remove1 0.772 -> 0.914), the dev scene's stayed equal (docs/detection.md)."""
+    complete_removals: float = 0.0
+    """Grow each removal's masks, in the views it owns pixels in, over the footprint of every
+    baseline Gaussian whose centre lies inside its 3D box (`_complete_removals`), when the box's
+    largest side is at most this fraction of its median distance to those views' cameras (0: off).
+    A turned object's difference is its slivers; the object's own Gaussians draw the rest of its
+    old place. The size limit keeps a false removal's wide box (room0_insert1's, 0.45 of the
+    distance) from drawing the room. Thirty-fourth session, one rebuilt second build, same
+    registrations: F1 0.678 -> 0.694 at 0.2 (0.701 at 0.3), single-object 0.773 -> 0.821, the
+    controls as without it; nearly all of it room0_rotate1 (0.677 -> 0.933). Off until a second
+    build and the dev scene agree (docs/detection.md "Completing compact removals")."""
+    complete_removal_share: float = 0.5
+    """... the pixels where those Gaussians render at least this share (occlusion included)."""
     complete_additions: bool = True
     """Grow each hull addition's masks over the differing pixels inside the image box of its hull
     points (`_complete_additions`): M holds the part of a new object that differs most (the ball's
@@ -532,6 +544,10 @@ def detect_changes(
         photos = [photo for _, photo in views]
         validate(results, photos, segmenter, cfg.validate)
         seconds["validation"] = time.perf_counter() - t0
+    if cfg.stage == "full" and cfg.complete_removals > 0 and objects:
+        t0 = time.perf_counter()
+        _complete_removals(model, results, objects, cfg)
+        seconds["complete_removals"] = time.perf_counter() - t0
     report("done", 1.0)
     return DetectionResult(results, objects, regions, seconds, evidence)
 
@@ -1006,6 +1022,43 @@ def _drop_scattered(
                 shares[oid].append(share)
     dropped = {oid for oid, s in shares.items() if s and statistics.median(s) < min_share}
     return _drop_objects(results, objects, dropped)
+
+
+def _complete_removals(
+    model: GaussianModel, results: list[ViewResult], objects: list[ChangeObject], cfg: DetectConfig
+) -> None:
+    """Add to each compact removal's masks (`DetectConfig.complete_removals`) the pixels of the
+    views it owns pixels in where the baseline Gaussians inside its box render at least
+    `complete_removal_share`; those pixels leave the addition masks and become its own."""
+    means = model.means.detach().double()
+    cameras = {view.name: view.camera for view in results}
+    chosen = []
+    for obj in objects:
+        if obj.label != REMOVAL or not obj.views:
+            continue
+        lo = torch.tensor(obj.box_min, dtype=torch.float64)
+        hi = torch.tensor(obj.box_max, dtype=torch.float64)
+        centre = (lo + hi) / 2
+        distance = statistics.median(float((centre - cameras[n].center.double()).norm()) for n in obj.views)
+        if float((hi - lo).max()) <= cfg.complete_removals * distance:
+            chosen.append((obj, ((means >= lo) & (means <= hi)).all(1)))
+    if not chosen:
+        return
+    values = torch.zeros(len(model), len(chosen), dtype=model.dtype)
+    for k, (_, inside) in enumerate(chosen):
+        values[inside, k] = 1.0
+    for view in results:
+        if not any(view.name in obj.views for obj, _ in chosen):
+            continue
+        share = render_values(model, view.camera, values, cfg.raster)[0]
+        for k, (obj, _) in enumerate(chosen):
+            if view.name not in obj.views:
+                continue
+            grown = share[..., k] >= cfg.complete_removal_share
+            view.removal = view.removal | grown
+            view.addition = view.addition & ~grown
+            if view.owner is not None:
+                view.owner = torch.where(grown, obj.id, view.owner)
 
 
 def _drop_objects(

@@ -833,3 +833,37 @@ def test_hull_fill_gives_an_object_back_the_inside_that_photo_and_render_share()
         assert bool(view.removal[11:19, 13:27].all()) == middle
         assert not bool(view.removal[6:8].any()) and not bool(view.removal[:, 8:10].any())  # the spill
         assert bool((view.owner[view.removal] == 3).all())
+
+
+@pytest.mark.parametrize(("limit", "grown"), [(0.3, True), (0.2, False)])
+def test_a_compact_removal_completes_its_masks_over_its_box_s_footprint(limit: float, grown: bool) -> None:
+    """`DetectConfig.complete_removals`: a removal whose mask holds a 6x6 patch of the cube (its box
+    0.5 m wide at 2 m, a fraction of 0.25) grows over the cube's whole footprint with a limit of
+    0.3, taking the cube's addition pixels; with 0.2 the box counts as too wide and nothing moves."""
+    from scar3d_core.detect.detect import ChangeObject, ViewResult, _complete_removals
+
+    cam, room, obj = _scene_with_object()
+    scene = GaussianModel.cat([room, obj])
+    with torch.no_grad():
+        cube = rasterize(obj, cam).alpha  # [H, W]: where the cube alone covers the view
+    ys, xs = torch.nonzero(cube > 0.99, as_tuple=True)
+    cy, cx = int(ys.float().mean()), int(xs.float().mean())
+    removal = torch.zeros(cam.height, cam.width, dtype=torch.bool)
+    removal[cy - 3 : cy + 3, cx - 3 : cx + 3] = True
+    addition = torch.zeros_like(removal)
+    addition[ys[:5], xs[:5]] = True  # pixels of the cube another object had labelled additions
+    owner = torch.where(removal, 0, torch.where(addition, 1, -1))
+    none = torch.zeros_like(removal)
+    view = ViewResult(cam.name, cam, addition.clone(), removal.clone(), none, none,
+                      torch.zeros(cam.height, cam.width, 3), owner=owner.clone())  # fmt: skip
+    lo, hi = obj.means.min(0).values, obj.means.max(0).values
+    objects = [ChangeObject(0, "removal", lo.tolist(), hi.tolist(), 0.0, 600, [cam.name]),
+               ChangeObject(1, "addition", lo.tolist(), hi.tolist(), 0.0, 0, [cam.name])]  # fmt: skip
+    _complete_removals(scene, [view], objects, replace(DetectConfig(), complete_removals=limit))
+    if not grown:
+        assert torch.equal(view.removal, removal) and torch.equal(view.addition, addition)
+        assert torch.equal(view.owner, owner)
+        return
+    assert bool(view.removal[cube > 0.99].all())  # the whole opaque footprint
+    assert not bool(view.removal[cube < 0.01].any())  # nothing of the room around it
+    assert not bool(view.addition.any()) and bool((view.owner[view.removal] == 0).all())
