@@ -168,10 +168,10 @@ def sweep(
             gt_add = [_truth(folder, r.name, "addition") for r in good]
             gt_rem = [_truth(folder, r.name, "removal") for r in good]
             entry: dict[str, Any] = {"registered": len(good), "photos": len(regs)}
+            truth = [torch.from_numpy(a | r) for a, r in zip(gt_add, gt_rem, strict=True)]
             for cname, data in configs.items():
                 cfg = config_from_dict(DetectConfig, data)
                 t0 = time.perf_counter()
-                truth = [torch.from_numpy(a | r) for a, r in zip(gt_add, gt_rem, strict=True)]
                 masks = truth if cname == TRUTH else None
                 result = detect_changes(bundle.model, views, cfg, baseline_photos=photos, change_masks=masks)
                 s = score_detection(result, gt_add, gt_rem, time.perf_counter() - t0)

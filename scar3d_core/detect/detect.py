@@ -1038,7 +1038,7 @@ def _complete_removals(
             continue
         lo = torch.tensor(obj.box_min, dtype=torch.float64)
         hi = torch.tensor(obj.box_max, dtype=torch.float64)
-        centre = (lo + hi) / 2
+        centre = _box_centre(obj)
         distance = statistics.median(float((centre - cameras[n].center.double()).norm()) for n in obj.views)
         if float((hi - lo).max()) <= cfg.complete_removals * distance:
             chosen.append((obj, ((means >= lo) & (means <= hi)).all(1)))
